@@ -1,0 +1,1 @@
+"""Control: PID cascade with feed-forward, CasADi MPC, LOS guidance, thruster allocation."""

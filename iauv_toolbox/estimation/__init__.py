@@ -1,0 +1,1 @@
+"""Estimation: the paper's EKF-SLAM (§4)."""

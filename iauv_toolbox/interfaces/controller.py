@@ -1,0 +1,68 @@
+"""The controller contract that the PID cascade and the MPC both satisfy.
+
+A controller turns a request and the estimated state into a body wrench; one shared
+allocator then turns the wrench into thruster setpoints. Requests follow the Girona
+control software (§5): a waypoint (holonomic mode), a body velocity, or a body force along X
+with depth and yaw held (the final push of §6).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+from ..types import BodyWrench, VehicleState
+
+
+@dataclass(frozen=True)
+class WaypointRequest:
+    """Go to / hold a pose: NED position [m] and yaw [rad] (holonomic motion mode)."""
+
+    north_m: float
+    east_m: float
+    down_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True)
+class VelocityRequest:
+    """Body velocity: surge, sway, heave [m/s], yaw rate [rad/s].
+
+    ``hold_depth_m`` / ``hold_yaw_rad``, when given, replace heave / yaw rate by holding
+    that depth or heading (LOS mode sends surge with a desired depth and yaw).
+    """
+
+    u_m_s: float = 0.0
+    v_m_s: float = 0.0
+    w_m_s: float = 0.0
+    r_rad_s: float = 0.0
+    hold_depth_m: float | None = None
+    hold_yaw_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class ForceRequest:
+    """Constant body force along X [N] while depth [m] and yaw [rad] are held; sway free."""
+
+    x_n: float
+    hold_depth_m: float
+    hold_yaw_rad: float
+    y_n: float = 0.0
+
+
+Request = WaypointRequest | VelocityRequest | ForceRequest
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A control back end (``pid`` or ``mpc``)."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Forget integrators, plans and filters (e.g. after a mode change)."""
+        ...
+
+    def step(self, state: VehicleState, request: Request) -> BodyWrench:
+        """Body wrench for ``request`` at ``state.stamp_s`` (time comes from the state's stamp)."""
+        ...

@@ -1,0 +1,1 @@
+"""Mission: the docking state machine (§6, Fig. 3)."""

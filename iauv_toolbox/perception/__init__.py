@@ -1,0 +1,1 @@
+"""Perception: the ORB panel detector (§4.1)."""

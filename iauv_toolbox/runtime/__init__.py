@@ -1,0 +1,1 @@
+"""Runtime: the sensors -> EKF -> mission -> controller -> allocator loop, and campaigns."""
