@@ -65,7 +65,9 @@ class BodyTwist:
 
     def as_array(self) -> FloatArray:
         """[u, v, w, p, q, r]."""
-        return np.array([self.u_m_s, self.v_m_s, self.w_m_s, self.p_rad_s, self.q_rad_s, self.r_rad_s])
+        return np.array(
+            [self.u_m_s, self.v_m_s, self.w_m_s, self.p_rad_s, self.q_rad_s, self.r_rad_s]
+        )
 
     @staticmethod
     def from_array(nu: ArrayLike) -> BodyTwist:

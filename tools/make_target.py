@@ -26,8 +26,13 @@ def make_target(width_px: int = 800, height_px: int = 600, seed: int = 7) -> np.
     # medium shapes
     for _ in range(60):
         c = tuple(int(v) for v in rng.integers(0, 255, 3))
-        cv2.circle(img, (int(rng.integers(0, width_px)), int(rng.integers(0, height_px))),
-                   int(rng.integers(8, 40)), c, -1)
+        cv2.circle(
+            img,
+            (int(rng.integers(0, width_px)), int(rng.integers(0, height_px))),
+            int(rng.integers(8, 40)),
+            c,
+            -1,
+        )
     for _ in range(60):
         c = tuple(int(v) for v in rng.integers(0, 255, 3))
         p1 = (int(rng.integers(0, width_px)), int(rng.integers(0, height_px)))
@@ -37,10 +42,15 @@ def make_target(width_px: int = 800, height_px: int = 600, seed: int = 7) -> np.
     words = ["GIRONA", "I-AUV", "TRITON", "PANEL", "DOCK", "CIRS", "VALVE", "HOTSTAB", "500"]
     for _ in range(45):
         c = tuple(int(v) for v in rng.integers(0, 160, 3))
-        cv2.putText(img, str(rng.choice(words)),
-                    (int(rng.integers(0, width_px - 60)), int(rng.integers(20, height_px))),
-                    cv2.FONT_HERSHEY_SIMPLEX, float(rng.uniform(0.5, 1.6)), c,
-                    int(rng.integers(1, 4)))
+        cv2.putText(
+            img,
+            str(rng.choice(words)),
+            (int(rng.integers(0, width_px - 60)), int(rng.integers(20, height_px))),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            float(rng.uniform(0.5, 1.6)),
+            c,
+            int(rng.integers(1, 4)),
+        )
     # a thick dark border so the edge of the target is well defined
     cv2.rectangle(img, (0, 0), (width_px - 1, height_px - 1), (20, 20, 20), 12)
     return img

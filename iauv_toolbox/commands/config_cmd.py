@@ -11,7 +11,9 @@ from ..config import ConfigError, dump_config_yaml, load_config
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("config", help="print the default configuration or validate a file")
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--dump", action="store_true", help="print the full default configuration (YAML)")
+    g.add_argument(
+        "--dump", action="store_true", help="print the full default configuration (YAML)"
+    )
     g.add_argument("--check", metavar="FILE", help="validate FILE and print what is wrong")
     p.set_defaults(func=run)
 

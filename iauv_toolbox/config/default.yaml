@@ -189,7 +189,9 @@ panel:
 # Navigation sensors (the simulator's models and the estimator's noise assumptions).
 sensors: {}
 # The MuJoCo simulator.
-sim: {}
+sim:
+  # Water optics of the rendered camera.
+  optics: {}
 # EKF-SLAM.
 estimation: {}
 # The ORB panel detector.

@@ -99,7 +99,9 @@ def config_from_dict(data: Mapping[str, Any], source: str = "<dict>") -> Config:
     try:
         return Config.model_validate(dict(data))
     except ValidationError as err:
-        raise ConfigError(f"{source}: invalid configuration\n{_format_validation_error(err)}") from None
+        raise ConfigError(
+            f"{source}: invalid configuration\n{_format_validation_error(err)}"
+        ) from None
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
@@ -150,7 +152,9 @@ def load_config(
 
 
 def _yaml_scalar(v: Any) -> str:
-    return yaml.safe_dump(v, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+    return (
+        yaml.safe_dump(v, default_flow_style=True, width=10_000).strip().removesuffix("...").strip()
+    )
 
 
 def _emit(model: BaseModel, indent: int, lines: list[str]) -> None:

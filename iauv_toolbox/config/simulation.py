@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 from .base import StrictModel
+from .water import WaterOpticsConfig
 
 
 class SimConfig(StrictModel):
     """The MuJoCo simulator."""
+
+    optics: WaterOpticsConfig = WaterOpticsConfig()
+    """Water optics of the rendered camera."""

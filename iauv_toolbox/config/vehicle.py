@@ -136,15 +136,25 @@ def _default_hulls() -> tuple[HullConfig, ...]:
 
 def _default_frame() -> tuple[FrameBoxConfig, ...]:
     return (
-        FrameBoxConfig(name="upper_frame", center_m=(-0.25, 0.0, -0.15), half_size_m=(0.35, 0.28, 0.03)),
-        FrameBoxConfig(name="side_frame_port", center_m=(-0.25, -0.35, 0.1), half_size_m=(0.35, 0.02, 0.2)),
-        FrameBoxConfig(name="side_frame_starboard", center_m=(-0.25, 0.35, 0.1), half_size_m=(0.35, 0.02, 0.2)),
+        FrameBoxConfig(
+            name="upper_frame", center_m=(-0.25, 0.0, -0.15), half_size_m=(0.35, 0.28, 0.03)
+        ),
+        FrameBoxConfig(
+            name="side_frame_port", center_m=(-0.25, -0.35, 0.1), half_size_m=(0.35, 0.02, 0.2)
+        ),
+        FrameBoxConfig(
+            name="side_frame_starboard", center_m=(-0.25, 0.35, 0.1), half_size_m=(0.35, 0.02, 0.2)
+        ),
     )
 
 
 def _thr(name: str, pos: Vec3, d: Vec3) -> ThrusterConfig:
     return ThrusterConfig(
-        name=name, position_m=pos, direction=d, max_forward_n=95.0, max_reverse_n=105.0,
+        name=name,
+        position_m=pos,
+        direction=d,
+        max_forward_n=95.0,
+        max_reverse_n=105.0,
         time_constant_s=0.2,
     )
 

@@ -42,7 +42,9 @@ class ThrusterModel:
     def force(self, setpoints: ArrayLike) -> FloatArray:
         """Steady-state force [N] of each thruster for setpoints in [-1, 1] (clipped)."""
         s = np.clip(self._check(setpoints, "setpoints"), -1.0, 1.0)
-        mag = np.clip((np.abs(s) - self.deadband) / (1.0 - self.deadband), 0.0, 1.0) ** self.exponent
+        mag = (
+            np.clip((np.abs(s) - self.deadband) / (1.0 - self.deadband), 0.0, 1.0) ** self.exponent
+        )
         return np.where(s >= 0.0, self.max_forward_n * mag, -self.max_reverse_n * mag)
 
     def setpoint(self, forces_n: ArrayLike) -> FloatArray:
@@ -50,7 +52,9 @@ class ThrusterModel:
         f = self._check(forces_n, "forces_n")
         frac = np.where(f >= 0.0, f / self.max_forward_n, -f / self.max_reverse_n)
         frac = np.clip(frac, 0.0, 1.0)
-        mag = np.where(frac > 0.0, self.deadband + (1.0 - self.deadband) * frac ** (1.0 / self.exponent), 0.0)
+        mag = np.where(
+            frac > 0.0, self.deadband + (1.0 - self.deadband) * frac ** (1.0 / self.exponent), 0.0
+        )
         return np.where(f >= 0.0, mag, -mag)
 
     def clip_forces(self, forces_n: ArrayLike) -> FloatArray:

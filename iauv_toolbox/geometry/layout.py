@@ -217,7 +217,9 @@ def check_layout(vehicle: VehicleConfig, panel: PanelConfig, limits: LayoutLimit
         for vb in body:
             for sb in solid + funnels:
                 if vb.overlaps(sb, limits.clearance_m):
-                    problems.append(f"{label} ({d:.2f} m): vehicle part {vb.name} touches {sb.name}")
+                    problems.append(
+                        f"{label} ({d:.2f} m): vehicle part {vb.name} touches {sb.name}"
+                    )
         for pb in probes:
             for sb in solid:
                 if pb.overlaps(sb, limits.clearance_m):

@@ -1,5 +1,7 @@
 """Contracts between the layers: measurements, the vehicle interface."""
 
+from .controller import Controller, ForceRequest, Request, VelocityRequest, WaypointRequest
+from .detection import PanelDetection
 from .measurements import (
     AhrsMeasurement,
     CameraFrame,
@@ -10,7 +12,6 @@ from .measurements import (
     ThrusterCommand,
     UsblMeasurement,
 )
-from .controller import Controller, ForceRequest, Request, VelocityRequest, WaypointRequest
 from .vehicle import VehicleInterface
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "DvlMeasurement",
     "GpsMeasurement",
     "Measurement",
+    "PanelDetection",
     "ThrusterCommand",
     "UsblMeasurement",
     "VehicleInterface",

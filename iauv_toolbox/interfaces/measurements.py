@@ -114,11 +114,18 @@ class CameraFrame:
             raise ValueError(f"K and R_body_camera must be (3, 3), are {K.shape}, {R.shape}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "R_body_camera", R)
-        object.__setattr__(self, "t_body_camera_m", vector(self.t_body_camera_m, 3, "t_body_camera_m"))
+        object.__setattr__(
+            self, "t_body_camera_m", vector(self.t_body_camera_m, 3, "t_body_camera_m")
+        )
 
 
 Measurement = (
-    AhrsMeasurement | DvlMeasurement | DepthMeasurement | GpsMeasurement | UsblMeasurement | CameraFrame
+    AhrsMeasurement
+    | DvlMeasurement
+    | DepthMeasurement
+    | GpsMeasurement
+    | UsblMeasurement
+    | CameraFrame
 )
 
 
