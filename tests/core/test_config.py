@@ -1,0 +1,115 @@
+"""Configuration: safe YAML, strict keys, range checks, frozen objects, shipped defaults."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from pydantic import ValidationError
+
+from iauv_toolbox.config import (
+    DEFAULT_CONFIG_PATH,
+    Config,
+    ConfigError,
+    dump_config_yaml,
+    load_config,
+    read_yaml,
+)
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "cfg.yaml"
+    p.write_text(text)
+    return p
+
+
+def test_shipped_default_file_equals_the_schema_defaults() -> None:
+    """default.yaml is the generated dump of the schema (regenerate with `iauv config --dump`)."""
+    assert DEFAULT_CONFIG_PATH.read_text() == dump_config_yaml(), (
+        "iauv_toolbox/config/default.yaml is stale: run `iauv config --dump > "
+        "iauv_toolbox/config/default.yaml`"
+    )
+
+
+def test_default_file_loads_to_the_defaults() -> None:
+    assert load_config(DEFAULT_CONFIG_PATH) == Config()
+
+
+def test_dump_round_trips_a_modified_config() -> None:
+    cfg = load_config(overrides={"vehicle": {"mass_kg": 120.0}, "mission": {"push_force_n": 35.0}})
+    again = Config.model_validate(yaml.safe_load(dump_config_yaml(cfg)))
+    assert again == cfg
+
+
+def test_unknown_key_is_an_error_naming_the_key(tmp_path: Path) -> None:
+    p = write(tmp_path, "vehicle:\n  mass_kgg: 3\n")
+    with pytest.raises(ConfigError, match=r"vehicle\.mass_kgg: unknown key"):
+        load_config(p)
+
+
+def test_unknown_top_level_section_is_an_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"vehikle: unknown key"):
+        load_config(write(tmp_path, "vehikle: {}\n"))
+
+
+def test_out_of_range_value_names_the_key(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"vehicle\.mass_kg: Input should be greater than 0"):
+        load_config(write(tmp_path, "vehicle:\n  mass_kg: -3\n"))
+
+
+def test_wrong_type_names_the_key(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"panel\.pose\.north_m"):
+        load_config(write(tmp_path, "panel:\n  pose:\n    north_m: far\n"))
+
+
+def test_nan_is_rejected(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"vehicle\.mass_kg"):
+        load_config(write(tmp_path, "vehicle:\n  mass_kg: .nan\n"))
+
+
+def test_python_tag_is_rejected_by_the_safe_loader(tmp_path: Path) -> None:
+    p = write(tmp_path, 'a: !!python/object/apply:os.system ["echo pwned"]\n')
+    with pytest.raises(ConfigError, match="not valid \\(safe\\) YAML"):
+        read_yaml(p)
+
+
+def test_top_level_must_be_a_mapping(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="top level must be a mapping"):
+        load_config(write(tmp_path, "- 1\n- 2\n"))
+
+
+def test_missing_file_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read configuration"):
+        load_config(tmp_path / "nope.yaml")
+
+
+def test_partial_file_keeps_other_defaults(tmp_path: Path) -> None:
+    cfg = load_config(write(tmp_path, "vehicle:\n  mass_kg: 140\n"))
+    assert cfg.vehicle.mass_kg == 140.0
+    assert cfg.vehicle.inertia_kg_m2 == Config().vehicle.inertia_kg_m2
+
+
+def test_config_objects_are_frozen() -> None:
+    cfg = load_config()
+    with pytest.raises(ValidationError):
+        cfg.vehicle.mass_kg = 3.0  # type: ignore[misc]
+
+
+def test_non_unit_thruster_direction_is_rejected() -> None:
+    thr = [t.model_dump() for t in Config().vehicle.thrusters]
+    thr[0]["direction"] = [1.0, 1.0, 0.0]
+    with pytest.raises(ConfigError, match=r"vehicle\.thrusters\.0\.direction.*unit vector"):
+        load_config(overrides={"vehicle": {"thrusters": thr}})
+
+
+def test_buoyancy_below_gravity_centre_is_rejected() -> None:
+    with pytest.raises(ConfigError, match="passively stable"):
+        load_config(overrides={"vehicle": {"center_of_buoyancy_m": [0.0, 0.0, 0.05]}})
+
+
+def test_cli_check_reports_bad_file(tmp_path: Path) -> None:
+    from iauv_toolbox.cli import main
+
+    assert main(["config", "--check", str(write(tmp_path, "tank:\n  size_m: [1, 2]\n"))]) == 2
+    assert main(["config", "--check", str(DEFAULT_CONFIG_PATH)]) == 0
