@@ -20,8 +20,94 @@ class LayoutCheckConfig(StrictModel):
     """Minimum clearance between vehicle (hulls, frame) and structure, pre-docking and docked [m]."""
 
 
+class RoughFixConfig(StrictModel):
+    """The rough panel position phase 1 starts from (the paper's future acoustic fix).
+
+    In simulation it is the true panel pose plus a seeded error of these sizes.
+    """
+
+    position_error_m: float = Field(1.5, ge=0)
+    """Horizontal distance between rough and true target position [m]."""
+    depth_error_m: float = Field(0.3, ge=0)
+    """Standard deviation of the rough fix's depth error [m]."""
+    yaw_error_deg: float = Field(30.0, ge=0, le=90)
+    """Rough panel heading error, drawn uniformly in +-this [deg]."""
+
+
+class SearchConfig(StrictModel):
+    """Phase 1 waypoints around the rough panel position, until the detector maps the panel."""
+
+    standoff_m: float = Field(3.5, gt=0)
+    """Distance of the search viewpoints from the rough target position [m]."""
+    bearing_offsets_deg: tuple[float, ...] = (0.0, 25.0, -25.0, 50.0, -50.0)
+    """Viewpoints: angles around the rough position, relative to its docking direction [deg]."""
+    yaw_sweep_deg: float = Field(20.0, ge=0, le=90)
+    """At each viewpoint, also look this far left and right of the rough position [deg]."""
+    dwell_s: float = Field(3.0, ge=0)
+    """Time spent at each look direction once reached [s]."""
+    max_waypoints: int = Field(5, ge=1)
+    """Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-]."""
+
+
+class TolerancesConfig(StrictModel):
+    """When a holonomic waypoint counts as reached (estimated pose, per axis)."""
+
+    approach_position_m: float = Field(0.15, gt=0)
+    """Position tolerance at the 2 m approach / recovery waypoint [m]."""
+    approach_yaw_deg: float = Field(3.0, gt=0)
+    """Yaw tolerance at the approach waypoint [deg]."""
+    predock_position_m: float = Field(0.02, gt=0)
+    """Per-axis position tolerance at the 0.7 m pre-docking waypoint [m]."""
+    predock_yaw_deg: float = Field(1.0, gt=0)
+    """Yaw tolerance at the pre-docking waypoint [deg]."""
+    predock_speed_m_s: float = Field(0.02, gt=0)
+    """Speed below which the vehicle counts as settled [m/s]."""
+    settle_s: float = Field(2.0, ge=0)
+    """How long the pre-docking tolerances must hold before the push [s]."""
+
+
+class DockDetectionConfig(StrictModel):
+    """How the vehicle decides, from its own sensors, that its probes are seated."""
+
+    seat_distance_tol_m: float = Field(0.02, gt=0)
+    """|measured centre-to-target distance - seated distance| must be below this [m]."""
+    lateral_tol_m: float = Field(0.03, gt=0)
+    """Measured lateral / vertical offset from the docking axis must be below this [m]."""
+    still_speed_m_s: float = Field(0.02, gt=0)
+    """Body speed (DVL-driven estimate) below which the vehicle counts as stopped [m/s]."""
+    settle_s: float = Field(2.0, gt=0)
+    """Seated conditions must hold this long before DOCKED [s]."""
+    push_timeout_s: float = Field(15.0, gt=0)
+    """A push that has not seated by then is a jam: back off and retry [s]."""
+    backoff_s: float = Field(4.0, gt=0)
+    """Time to back off to the pre-docking waypoint after a jam, before re-homing [s]."""
+    max_measurement_age_s: float = Field(1.0, gt=0)
+    """Use the latest detection's range if it is at most this old, else the EKF estimate [s]."""
+    unseat_distance_m: float = Field(0.04, gt=0)
+    """While holding, a measured distance this much above the seated one means the dock is lost [m]."""
+
+
 class MissionConfig(StrictModel):
     """Docking mission (paper §6)."""
+
+    panel_id: str = "panel"
+    """Landmark id of the docking panel in the EKF-SLAM map."""
+    rough_fix: RoughFixConfig = RoughFixConfig()
+    search: SearchConfig = SearchConfig()
+    tolerances: TolerancesConfig = TolerancesConfig()
+    dock_detection: DockDetectionConfig = DockDetectionConfig()
+    homing_speed_m_s: float = Field(0.12, gt=0)
+    """Speed of the moving set-point that carries the vehicle from 2.0 m to 0.7 m [m/s]."""
+    detection_lost_s: float = Field(2.5, gt=0)
+    """No detection for this long while homing: abort homing, return to the recovery waypoint [s]."""
+    max_recoveries: int = Field(3, ge=0)
+    """Recoveries (lost detection or jam) allowed before ABORTED_RETRIES [-]."""
+    hold_s: float = Field(60.0, ge=0)
+    """How long to hold docked (fixed-base manipulation) before the mission ends [s]."""
+    timeout_s: float = Field(400.0, gt=0)
+    """Mission time limit (TIMEOUT) [s]."""
+    estimator_init_timeout_s: float = Field(10.0, gt=0)
+    """Abort if the EKF has not initialised (depth + USBL/GPS) by then [s]."""
 
     approach_distance_m: float = Field(2.0, gt=0)
     """Recovery / approach waypoint: centre-to-target distance in front of the panel [m] (§7: 2.0 m)."""

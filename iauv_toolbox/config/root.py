@@ -15,6 +15,7 @@ from .control import ControlConfig
 from .estimation import EstimationConfig
 from .mission import MissionConfig
 from .perception import PerceptionConfig
+from .runtime import RuntimeConfig
 from .sensors import SensorsConfig
 from .simulation import SimConfig
 from .vehicle import VehicleConfig
@@ -48,6 +49,8 @@ class Config(StrictModel):
     """Controllers, guidance and allocation."""
     mission: MissionConfig = MissionConfig()
     """The docking mission."""
+    runtime: RuntimeConfig = RuntimeConfig()
+    """Loop rates and simulated trial starts."""
 
     @model_validator(mode="after")
     def _layout(self) -> Config:

@@ -1,0 +1,78 @@
+"""Runtime configuration: loop rates and how simulated trials start."""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from .base import StrictModel
+
+
+class TrialStartConfig(StrictModel):
+    """Where a simulated trial may start (random, seeded)."""
+
+    wall_clearance_m: float = Field(1.0, ge=0)
+    """Minimum distance of the vehicle's outline from the tank walls and floor [m]."""
+    structure_clearance_m: float = Field(1.0, ge=0)
+    """Minimum distance of the vehicle's outline from the docking structure [m]."""
+    vehicle_radius_m: float = Field(0.95, gt=0)
+    """Radius of a circle around the vehicle centre containing hulls and probes [m]."""
+    depth_range_m: tuple[float, float] = (1.5, 3.8)
+    """Start depth range [m]."""
+
+
+class CameraBlackoutConfig(StrictModel):
+    """Camera frames go black for a while once the mission reaches a phase."""
+
+    enabled: bool = False
+    """Inject the blackout."""
+    phase: str = "homing"
+    """Mission phase whose first entry starts the blackout clock (a Phase value) [-]."""
+    after_s: float = Field(3.0, ge=0)
+    """Delay from entering that phase to the start of the blackout [s]."""
+    duration_s: float = Field(6.0, gt=0)
+    """Length of the blackout [s]."""
+
+
+class DvlDropoutConfig(StrictModel):
+    """DVL readings lost in bursts (bottom lock lost, acoustic interference)."""
+
+    enabled: bool = False
+    """Inject the dropouts."""
+    burst_rate_hz: float = Field(0.05, ge=0)
+    """Mean rate at which bursts start [1/s]."""
+    burst_duration_s: float = Field(4.0, gt=0)
+    """Length of one burst [s]."""
+
+
+class FalseDetectionConfig(StrictModel):
+    """Wrong panel detections mixed into the detector's output."""
+
+    enabled: bool = False
+    """Inject them."""
+    rate_hz: float = Field(0.2, ge=0)
+    """Mean rate of injected detections [1/s]."""
+    position_error_m: float = Field(1.0, gt=0)
+    """Size of their position error [m] (a random direction)."""
+    yaw_error_deg: float = Field(20.0, ge=0)
+    """Size of their yaw error [deg] (random sign)."""
+
+
+class FaultsConfig(StrictModel):
+    """Faults injected between the vehicle and the algorithms (seeded)."""
+
+    camera_blackout: CameraBlackoutConfig = CameraBlackoutConfig()
+    dvl_dropout: DvlDropoutConfig = DvlDropoutConfig()
+    false_detections: FalseDetectionConfig = FalseDetectionConfig()
+
+
+class RuntimeConfig(StrictModel):
+    """The sensors -> EKF -> mission -> controller -> allocator loop."""
+
+    control_rate_hz: float = Field(10.0, gt=0, le=200)
+    """Rate of mission, guidance, controller and allocator [Hz]."""
+    detector_every_nth_frame: int = Field(1, ge=1)
+    """Run the panel detector on every n-th camera frame [-]."""
+    trial_start: TrialStartConfig = TrialStartConfig()
+    """Random starts of simulated trials."""
+    faults: FaultsConfig = FaultsConfig()
+    """Fault injection (all off by default)."""

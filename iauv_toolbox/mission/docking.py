@@ -1,0 +1,416 @@
+"""The docking state machine of paper §6 / Fig. 3.
+
+Phase 1 — find the panel: LOS to a viewpoint in front of the rough panel position (the
+paper's future acoustic fix), then viewpoints around it (each with a yaw sweep) until the EKF
+has mapped the panel; ``ABORTED_NO_PANEL`` after ``search.max_waypoints`` viewpoints.
+
+Phase 2 — dock: LOS to the waypoint ``approach_distance_m`` (2.0 m) in front of the mapped panel,
+holonomic alignment there (this pose is kept as the recovery waypoint), holonomic homing along
+the docking axis to ``predock_distance_m`` (0.7 m) with a moving set-point; detection lost for
+``detection_lost_s`` -> back to the recovery waypoint and retry; settled at 0.7 m -> the final
+push (a force request: ``push_force_n`` along X, depth and yaw held). DOCKED is declared from
+what the vehicle senses — the panel's measured range and offset (camera, else EKF) at the
+seated distance of the layout, and the vehicle at rest — never from ground truth. A probe jammed
+on a funnel rim stops the vehicle short of the seated distance: after ``push_timeout_s`` the
+mission backs off and retries. Once seated it holds the push for ``hold_s``.
+
+The class is pure logic: :meth:`DockingMission.step` takes the estimate and the latest detection
+and returns the goal for guidance; the runtime loop does the rest.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ..config import Config
+from ..geometry.layout import docked_distance_m
+from ..geometry.rotations import relative_pose, rot_z, wrap_angle
+from ..interfaces.controller import ForceRequest, WaypointRequest
+from ..interfaces.detection import PanelDetection
+from ..types import NedPose, VehicleState
+from .outcomes import LosGoal, Outcome, Phase
+
+Goal = LosGoal | WaypointRequest | ForceRequest
+
+
+class LandmarkView(Protocol):
+    """What the mission reads of a mapped landmark (the EKF's landmark estimate)."""
+
+    @property
+    def pose(self) -> NedPose: ...
+
+
+@dataclass(frozen=True)
+class MissionInputs:
+    """Everything the mission looks at in one tick."""
+
+    stamp_s: float
+    state: VehicleState | None
+    """Estimated vehicle state, or None while the EKF is not initialised."""
+    panel: LandmarkView | None
+    """The mapped panel (EKF landmark), or None while unmapped."""
+    detection: PanelDetection | None
+    """The most recent panel detection (any age), or None."""
+    estimator_ok: bool = True
+    """False when the estimator reports a fault (e.g. stale attitude)."""
+
+
+@dataclass
+class PhaseChange:
+    """A logged transition."""
+
+    stamp_s: float
+    phase: Phase
+    reason: str
+
+
+@dataclass
+class MissionStatus:
+    """Counters and times the report needs."""
+
+    phase: Phase = Phase.INIT
+    outcome: Outcome | None = None
+    recoveries: int = 0
+    jams: int = 0
+    search_waypoints: int = 0
+    mapped_s: float | None = None
+    phase2_start_s: float | None = None
+    push_start_s: float | None = None
+    docked_s: float | None = None
+    changes: list[PhaseChange] = field(default_factory=list)
+
+
+def pose_in_front_of(panel: NedPose, distance_m: float) -> tuple[np.ndarray, float]:
+    """Vehicle position and yaw ``distance_m`` in front of a panel pose (docking axis = its x)."""
+    R = rot_z(panel.yaw_rad)
+    return panel.position - distance_m * R[:, 0], panel.yaw_rad
+
+
+def vehicle_in_panel_frame(state: VehicleState, panel: NedPose) -> np.ndarray:
+    """Vehicle centre in the (yaw-only) panel frame [m]: x = -distance, y, z offsets."""
+    R = rot_z(panel.yaw_rad)
+    return R.T @ (state.pose.position - panel.position)
+
+
+def vehicle_from_detection(det: PanelDetection) -> np.ndarray:
+    """Vehicle centre in the panel frame, measured by the camera [m]."""
+    p, _ = relative_pose(det.position_body_m, det.rpy_body_rad, np.zeros(3), np.zeros(3))
+    return p
+
+
+class DockingMission:
+    """The docking state machine. Call :meth:`reset` with the rough panel fix, then :meth:`step`."""
+
+    def __init__(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self.m = cfg.mission
+        self.seated_distance_m = docked_distance_m(cfg.vehicle, cfg.panel)
+        self.status = MissionStatus()
+        self._rough = NedPose(0.0, 0.0, 0.0)
+        self._t_phase = 0.0
+        self._since: dict[str, float | None] = {}
+        self._recovery: WaypointRequest | None = None
+        self._homing_progress_m = 0.0
+        self._last_t: float | None = None
+        self._viewpoints: list[tuple[np.ndarray, float]] = []
+        self._look = 0
+        self._push_depth = 0.0
+        self._push_yaw = 0.0
+
+    # ------------------------------------------------------------------ set-up
+    def reset(self, rough_panel: NedPose, start_s: float = 0.0) -> None:
+        """Start a mission towards a rough panel pose (position and docking heading)."""
+        self._rough = rough_panel
+        self.status = MissionStatus()
+        self._since = {}
+        self._recovery = None
+        self._homing_progress_m = 0.0
+        self._last_t = None
+        self._look = 0
+        self._viewpoints = self._make_viewpoints(rough_panel)
+        self._enter(Phase.INIT, start_s, "mission start")
+
+    def _make_viewpoints(self, rough: NedPose) -> list[tuple[np.ndarray, float]]:
+        s = self.m.search
+        out = []
+        for off in s.bearing_offsets_deg[: s.max_waypoints]:
+            heading = rough.yaw_rad + math.radians(off)
+            p = rough.position - s.standoff_m * np.array(
+                [math.cos(heading), math.sin(heading), 0.0]
+            )
+            out.append((p, heading))
+        while len(out) < s.max_waypoints:  # cycle through the offsets again at a closer range
+            p0, h = out[len(out) % len(s.bearing_offsets_deg)]
+            p = rough.position + 0.7 * (p0 - rough.position)
+            out.append((p, h))
+        return out
+
+    # ------------------------------------------------------------------ helpers
+    def _enter(self, phase: Phase, t: float, reason: str) -> None:
+        self.status.phase = phase
+        self.status.changes.append(PhaseChange(t, phase, reason))
+        self._t_phase = t
+        self._since = {}
+
+    def finish(self, outcome: Outcome, t: float, reason: str) -> None:
+        self.status.outcome = outcome
+        self._enter(Phase.DONE, t, f"{outcome.value}: {reason}")
+
+    def _held(self, key: str, condition: bool, t: float, duration_s: float) -> bool:
+        """True once ``condition`` has held continuously for ``duration_s``."""
+        if not condition:
+            self._since[key] = None
+            return False
+        start = self._since.get(key)
+        if start is None:
+            self._since[key] = t
+            start = t
+        return t - start >= duration_s
+
+    def _recent(self, det: PanelDetection | None, t: float, age_s: float) -> bool:
+        return det is not None and t - det.stamp_s <= age_s
+
+    def _reached(
+        self, state: VehicleState, wp: WaypointRequest, pos_tol: float, yaw_tol: float
+    ) -> bool:
+        e = np.array([wp.north_m, wp.east_m, wp.down_m]) - state.pose.position
+        return (
+            bool(np.all(np.abs(e) <= pos_tol))
+            and abs(wrap_angle(wp.yaw_rad - state.pose.yaw_rad)) <= yaw_tol
+        )
+
+    def _wp(self, p: np.ndarray, yaw: float) -> WaypointRequest:
+        return WaypointRequest(float(p[0]), float(p[1]), float(p[2]), float(wrap_angle(yaw)))
+
+    def _speed(self, state: VehicleState) -> float:
+        tw = state.twist
+        return math.sqrt(tw.u_m_s**2 + tw.v_m_s**2 + tw.w_m_s**2)
+
+    def _start_phase2(self, t: float, reason: str) -> None:
+        self.status.mapped_s = self.status.mapped_s if self.status.mapped_s is not None else t
+        if self.status.phase2_start_s is None:
+            self.status.phase2_start_s = t
+        self._enter(Phase.APPROACH, t, reason)
+
+    def measured_offset(self, inp: MissionInputs) -> np.ndarray | None:
+        """Vehicle centre in the panel frame from the freshest source: camera, else EKF [m]."""
+        dd = self.m.dock_detection
+        if self._recent(inp.detection, inp.stamp_s, dd.max_measurement_age_s):
+            assert inp.detection is not None
+            return vehicle_from_detection(inp.detection)
+        if inp.state is not None and inp.panel is not None:
+            return vehicle_in_panel_frame(inp.state, inp.panel.pose)
+        return None
+
+    # ------------------------------------------------------------------ the step
+    def step(self, inp: MissionInputs) -> Goal | None:
+        """Advance the state machine; the goal for guidance (None = idle thrusters)."""
+        t = inp.stamp_s
+        st = self.status
+        if st.phase is Phase.DONE:
+            return None
+        if st.phase is not Phase.DOCKED and t - self.status.changes[0].stamp_s > self.m.timeout_s:
+            self.finish(Outcome.TIMEOUT, t, f"no dock within {self.m.timeout_s:.0f} s")
+            return None
+        if st.phase is Phase.INIT:
+            if inp.state is not None and inp.estimator_ok:
+                self._enter(Phase.TRANSIT, t, "estimator initialised")
+            elif t - self._t_phase > self.m.estimator_init_timeout_s:
+                self.finish(Outcome.ESTIMATOR_FAILURE, t, "EKF did not initialise")
+            return None
+        state = inp.state
+        if state is None or not inp.estimator_ok:
+            if st.phase is Phase.DOCKED:
+                return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+            self.finish(Outcome.ESTIMATOR_FAILURE, t, "estimator fault")
+            return None
+
+        if st.phase in (Phase.TRANSIT, Phase.SEARCH) and inp.panel is not None:
+            self._start_phase2(t, "panel mapped")
+
+        handler = getattr(self, f"_step_{st.phase.value}")
+        goal: Goal | None = handler(inp, state, t)
+        return goal
+
+    # --- phase 1
+    def _step_transit(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        p, _ = self._viewpoints[0]
+        tol = self.m.tolerances.approach_position_m * 3
+        if np.linalg.norm((p - state.pose.position)[:2]) < tol:
+            self.status.search_waypoints = 1
+            self._look = 0
+            self._enter(Phase.SEARCH, t, "rough position reached: search viewpoint 1")
+        return LosGoal(float(p[0]), float(p[1]), float(p[2]), tol)
+
+    def _step_search(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        s = self.m.search
+        i = self.status.search_waypoints - 1
+        p, heading = self._viewpoints[i]
+        looks = (0.0, s.yaw_sweep_deg, -s.yaw_sweep_deg)
+        wp = self._wp(p, heading + math.radians(looks[self._look]))
+        tol = self.m.tolerances
+        reached = self._reached(
+            state, wp, tol.approach_position_m * 2, math.radians(tol.approach_yaw_deg * 2)
+        )
+        if self._held("look", reached, t, s.dwell_s):
+            self._since["look"] = None
+            self._look += 1
+            if self._look >= len(looks):
+                if self.status.search_waypoints >= s.max_waypoints:
+                    self.finish(
+                        Outcome.ABORTED_NO_PANEL,
+                        t,
+                        f"panel not detected from {s.max_waypoints} viewpoints",
+                    )
+                    return None
+                self.status.search_waypoints += 1
+                self._look = 0
+                self._enter(Phase.SEARCH, t, f"search viewpoint {self.status.search_waypoints}")
+        return wp
+
+    # --- phase 2
+    def _approach_wp(self, panel: NedPose) -> WaypointRequest:
+        p, yaw = pose_in_front_of(panel, self.m.approach_distance_m)
+        return self._wp(p, yaw)
+
+    def _step_approach(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        assert inp.panel is not None
+        wp = self._approach_wp(inp.panel.pose)
+        tol = self.m.tolerances.approach_position_m * 3
+        if math.hypot(wp.north_m - state.pose.north_m, wp.east_m - state.pose.east_m) < tol:
+            self._enter(Phase.ALIGN, t, "approach waypoint reached (LOS)")
+            return wp
+        return LosGoal(wp.north_m, wp.east_m, wp.down_m, tol)
+
+    def _step_align(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        assert inp.panel is not None
+        wp = self._approach_wp(inp.panel.pose)
+        tol = self.m.tolerances
+        ok = self._reached(state, wp, tol.approach_position_m, math.radians(tol.approach_yaw_deg))
+        ok = ok and self._speed(state) < 5 * tol.predock_speed_m_s
+        if self._held("align", ok, t, tol.settle_s):
+            if self._recent(inp.detection, t, self.m.detection_lost_s):
+                self._recovery = wp
+                self._homing_progress_m = 0.0
+                self._enter(Phase.HOMING, t, "aligned at the recovery waypoint")
+            elif t - self._t_phase > self.m.timeout_s / 4:
+                self.finish(
+                    Outcome.ABORTED_RETRIES, t, "panel not in view at the recovery waypoint"
+                )
+                return None
+        return wp
+
+    def _step_homing(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        assert inp.panel is not None
+        if not self._recent(inp.detection, t, self.m.detection_lost_s) and t - self._t_phase > 1.0:
+            return self._recover(t, "detection lost while homing")
+        dt = 0.0 if self._last_t is None else max(0.0, t - self._last_t)
+        self._last_t = t
+        travel = self.m.approach_distance_m - self.m.predock_distance_m
+        self._homing_progress_m = min(
+            travel, self._homing_progress_m + self.m.homing_speed_m_s * dt
+        )
+        d = self.m.approach_distance_m - self._homing_progress_m
+        p, yaw = pose_in_front_of(inp.panel.pose, d)
+        if self._homing_progress_m >= travel:
+            self._enter(Phase.PREDOCK, t, "homing set-point at the pre-docking waypoint")
+        return self._wp(p, yaw)
+
+    def _recover(self, t: float, reason: str) -> Goal | None:
+        self.status.recoveries += 1
+        if self.status.recoveries > self.m.max_recoveries:
+            self.finish(
+                Outcome.ABORTED_RETRIES, t, f"{reason}; {self.m.max_recoveries} recoveries used"
+            )
+            return None
+        self._enter(Phase.RECOVERY, t, reason)
+        self._last_t = None
+        return self._recovery
+
+    def _step_recovery(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        assert inp.panel is not None
+        wp = self._approach_wp(inp.panel.pose)
+        self._recovery = wp
+        tol = self.m.tolerances
+        ok = self._reached(state, wp, tol.approach_position_m, math.radians(tol.approach_yaw_deg))
+        seen = self._recent(inp.detection, t, self.m.detection_lost_s)
+        if self._held("recovery", ok and seen, t, tol.settle_s):
+            self._homing_progress_m = 0.0
+            self._last_t = None
+            self._enter(Phase.HOMING, t, "back at the recovery waypoint, panel in view: retry")
+        elif t - self._t_phase > self.m.timeout_s / 4:
+            self.finish(Outcome.ABORTED_RETRIES, t, "panel not seen again at the recovery waypoint")
+            return None
+        return wp
+
+    def _step_predock(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        assert inp.panel is not None
+        p, yaw = pose_in_front_of(inp.panel.pose, self.m.predock_distance_m)
+        wp = self._wp(p, yaw)
+        if not self._recent(inp.detection, t, self.m.detection_lost_s) and t - self._t_phase > 1.0:
+            return self._recover(t, "detection lost at the pre-docking waypoint")
+        tol = self.m.tolerances
+        ok = self._reached(state, wp, tol.predock_position_m, math.radians(tol.predock_yaw_deg))
+        ok = ok and self._speed(state) < tol.predock_speed_m_s
+        if self._held("predock", ok, t, tol.settle_s):
+            self._push_depth = wp.down_m
+            self._push_yaw = wp.yaw_rad
+            self.status.push_start_s = t
+            self._enter(Phase.PUSH, t, "settled at the pre-docking waypoint: push")
+            return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+        return wp
+
+    def _seated_now(self, inp: MissionInputs, state: VehicleState) -> bool:
+        dd = self.m.dock_detection
+        off = self.measured_offset(inp)
+        if off is None:
+            return False
+        dist_ok = abs(-off[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
+        lat_ok = abs(off[1]) <= dd.lateral_tol_m and abs(off[2]) <= dd.lateral_tol_m
+        return bool(dist_ok and lat_ok and self._speed(state) < dd.still_speed_m_s)
+
+    def _step_push(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        dd = self.m.dock_detection
+        if self._held("seated", self._seated_now(inp, state), t, dd.settle_s):
+            self.status.docked_s = t
+            self._enter(
+                Phase.DOCKED, t, "probes seated (measured range at the seated distance, at rest)"
+            )
+        elif t - self._t_phase > dd.push_timeout_s:
+            self.status.jams += 1
+            off = self.measured_offset(inp)
+            rng = f"{-off[0]:.3f} m" if off is not None else "unknown"
+            self.status.recoveries += 1
+            if self.status.recoveries > self.m.max_recoveries:
+                self.finish(Outcome.ABORTED_RETRIES, t, f"jammed (range {rng}); recoveries used")
+                return None
+            self._enter(
+                Phase.BACKOFF, t, f"not seated after {dd.push_timeout_s:.0f} s (range {rng}): jam"
+            )
+            return self._step_backoff(inp, state, t)
+        return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+
+    def _step_backoff(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        assert inp.panel is not None
+        p, yaw = pose_in_front_of(inp.panel.pose, self.m.predock_distance_m)
+        if t - self._t_phase >= self.m.dock_detection.backoff_s:
+            self._enter(Phase.PREDOCK, t, "backed off: settle and push again")
+        return self._wp(p, yaw)
+
+    def _step_docked(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
+        dd = self.m.dock_detection
+        off = self.measured_offset(inp)
+        out = off is not None and -off[0] > self.seated_distance_m + dd.unseat_distance_m
+        if self._held("unseated", out, t, dd.settle_s):
+            self.finish(
+                Outcome.LOST_DOCK, t, "measured range left the seated distance while holding"
+            )
+            return None
+        if t - self._t_phase >= self.m.hold_s:
+            self.finish(Outcome.DOCKED, t, f"held docked for {self.m.hold_s:.0f} s")
+            return None
+        return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)

@@ -1,0 +1,256 @@
+"""Monte-Carlo docking campaigns: the paper's §7 protocol, many trials in parallel processes.
+
+Trials run through a trial back end (the simulator, found by entry point) in worker processes
+started with ``spawn`` (EGL rendering does not survive ``fork``), or as Ray tasks. Trial ``i``
+uses seed ``seed + i``; which trials have the perturbation thruster on is drawn from ``seed``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..config import Config, config_from_dict
+
+#: The paper's results (§7): 11 of 12 docked, spread at the 0.7 m waypoint, mean docking time.
+PAPER = {
+    "trials": 12,
+    "docked": 11,
+    "success_rate": 11 / 12,
+    "sigma": {"north_m": 0.0207, "east_m": 0.0376, "down_m": 0.019, "yaw_deg": 0.76},
+    "mean_phase2_time_s": 115.0,
+}
+
+
+def trial_plan(trials: int, seed: int, perturbed_fraction: float) -> list[tuple[int, bool]]:
+    """(seed, perturbation) of every trial: ``round(F * N)`` of them perturbed, chosen by ``seed``."""
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, is {trials}")
+    if not 0.0 <= perturbed_fraction <= 1.0:
+        raise ValueError(f"perturbed_fraction must be in [0, 1], is {perturbed_fraction}")
+    n_pert = int(round(perturbed_fraction * trials))
+    flags = np.zeros(trials, dtype=bool)
+    flags[np.random.default_rng(seed).permutation(trials)[:n_pert]] = True
+    return [(seed + i, bool(flags[i])) for i in range(trials)]
+
+
+def _run_one(
+    cfg_dict: dict[str, Any], seed: int, perturbation: bool, backend: str, out_dir: str | None
+) -> dict[str, Any]:
+    from .backends import load_backend
+
+    be = load_backend(backend)
+    cfg = config_from_dict(cfg_dict)
+    try:
+        return be.run_trial(cfg, be.TrialOptions(seed=seed, perturbation=perturbation), out_dir)
+    except Exception as err:  # a crashed trial is a result, not a lost campaign
+        return {
+            "seed": seed,
+            "perturbation": perturbation,
+            "outcome": "ERROR",
+            "error": repr(err),
+            "docked": False,
+            "false_docked": False,
+            "collisions": 0,
+        }
+
+
+def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Campaign statistics over the per-trial reports."""
+    n = len(rows)
+    success = [
+        r
+        for r in rows
+        if r.get("outcome") == "DOCKED" and r.get("docked") and not r.get("false_docked")
+    ]
+    errs = [r["prewaypoint_error"] for r in rows if r.get("prewaypoint_error")]
+
+    def sd(key: str, scale: float = 1.0) -> float | None:
+        v = [e[key] * scale for e in errs]
+        return float(np.std(v, ddof=1)) if len(v) > 1 else None
+
+    def mean(key: str) -> float | None:
+        v = [r[key] for r in success if r.get(key) is not None]
+        return float(np.mean(v)) if v else None
+
+    fb = [r.get("mpc_fallback_fraction", 0.0) or 0.0 for r in rows]
+    outcomes: dict[str, int] = {}
+    for r in rows:
+        outcomes[r.get("outcome", "?")] = outcomes.get(r.get("outcome", "?"), 0) + 1
+    return {
+        "trials": n,
+        "docked": len(success),
+        "false_docked": sum(bool(r.get("false_docked")) for r in rows),
+        "collisions": sum(int(r.get("collisions") or 0) for r in rows),
+        "trials_with_collision": sum(int(r.get("collisions") or 0) > 0 for r in rows),
+        "success_rate": len(success) / n if n else 0.0,
+        "perturbed_trials": sum(bool(r.get("perturbation")) for r in rows),
+        "outcomes": outcomes,
+        "sigma": {
+            "north_m": sd("north_m"),
+            "east_m": sd("east_m"),
+            "down_m": sd("down_m"),
+            "yaw_deg": sd("yaw_rad", math.degrees(1.0)),
+        },
+        "mean_time_to_dock_s": mean("time_to_dock_s"),
+        "mean_phase2_time_s": mean("phase2_time_s"),
+        "max_mpc_fallback_fraction": float(max(fb)) if fb else 0.0,
+        "paper": PAPER,
+    }
+
+
+def results_table(summary: dict[str, Any], controller: str) -> str:
+    """The campaign's results laid out like the paper's §7, beside the paper's numbers."""
+
+    def cm(v: float | None) -> str:
+        return "   -  " if v is None else f"{v * 100:6.2f}"
+
+    s, p = summary["sigma"], PAPER["sigma"]
+    yaw = "   -  " if s["yaw_deg"] is None else f"{s['yaw_deg']:6.2f}"
+    t2 = summary["mean_phase2_time_s"]
+    tt = summary["mean_time_to_dock_s"]
+    lines = [
+        f"{'':28s}{'this (' + controller + ')':>18s}{'paper':>10s}",
+        f"{'docked / trials':28s}{summary['docked']:>9d} / {summary['trials']:<6d}{'11 / 12':>10s}",
+        f"{'success rate':28s}{summary['success_rate'] * 100:>16.1f} %{PAPER['success_rate'] * 100:>8.1f} %",
+        f"{'false DOCKED':28s}{summary['false_docked']:>18d}{'-':>10s}",
+        f"{'trials with a collision':28s}{summary['trials_with_collision']:>18d}{'-':>10s}",
+        f"{'sigma north [cm]':28s}{cm(s['north_m']):>18s}{p['north_m'] * 100:>10.2f}",
+        f"{'sigma east [cm]':28s}{cm(s['east_m']):>18s}{p['east_m'] * 100:>10.2f}",
+        f"{'sigma down [cm]':28s}{cm(s['down_m']):>18s}{p['down_m'] * 100:>10.2f}",
+        f"{'sigma yaw [deg]':28s}{yaw:>18s}{p['yaw_deg']:>10.2f}",
+        f"{'mean phase-2 time [s]':28s}{'-' if t2 is None else f'{t2:.1f}':>18s}{115.0:>10.1f}",
+        f"{'mean total time [s]':28s}{'-' if tt is None else f'{tt:.1f}':>18s}{'-':>10s}",
+    ]
+    return "\n".join(lines)
+
+
+def run_campaign(
+    cfg: Config,
+    trials: int,
+    seed: int = 0,
+    perturbed_fraction: float = 0.5,
+    workers: int = 2,
+    engine: str = "local",
+    out_dir: str | Path | None = None,
+    backend: str = "sim",
+    keep_trial_outputs: bool = False,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run a campaign; returns ``campaign.json``'s content (also written to ``out_dir``)."""
+    plan = trial_plan(trials, seed, perturbed_fraction)
+    cfg_dict = cfg.model_dump(mode="json")
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+
+    def trial_dir(s: int) -> str | None:
+        return (
+            str(out / "trials" / f"seed_{s}") if (out is not None and keep_trial_outputs) else None
+        )
+
+    rows: list[dict[str, Any]] = []
+    bar = _progress(len(plan), enabled=progress, desc=f"campaign ({cfg.control.backend})")
+    if engine == "local":
+        if workers <= 1:
+            for s, pert in plan:
+                rows.append(_run_one(cfg_dict, s, pert, backend, trial_dir(s)))
+                bar(rows[-1])
+        else:
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futs = [
+                    pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan
+                ]
+                for f in as_completed(futs):
+                    rows.append(f.result())
+                    bar(rows[-1])
+    elif engine == "ray":
+        rows = _run_ray(cfg_dict, plan, backend, workers, trial_dir, bar)
+    else:
+        raise ValueError(f"engine must be 'local' or 'ray', is {engine!r}")
+    bar(None)
+    rows.sort(key=lambda r: r["seed"])
+    summary = summarise(rows)
+    result = {
+        **summary,
+        "controller": cfg.control.backend,
+        "seed": seed,
+        "perturbed_fraction": perturbed_fraction,
+        "engine": engine,
+        "rows": rows,
+    }
+    if out is not None:
+        (out / "campaign.json").write_text(json.dumps(result, indent=2, default=_json_default))
+        from .plots import plot_campaign_errors
+
+        plot_campaign_errors(rows, out / "campaign_errors.png", PAPER["sigma"])
+    return result
+
+
+def _run_ray(
+    cfg_dict: dict[str, Any],
+    plan: list[tuple[int, bool]],
+    backend: str,
+    workers: int,
+    trial_dir: Callable[[int], str | None],
+    bar: Callable[[dict[str, Any] | None], None],
+) -> list[dict[str, Any]]:
+    try:
+        import ray
+    except ImportError as err:
+        raise RuntimeError("--engine ray needs Ray: pip install 'iauv_toolbox[ray]'") from err
+    started = False
+    if not ray.is_initialized():
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(_run_one)
+        refs = [remote.remote(cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan]
+        rows: list[dict[str, Any]] = []
+        pending = list(refs)
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            rows.append(ray.get(done[0]))
+            bar(rows[-1])
+        return rows
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _progress(total: int, enabled: bool, desc: str) -> Callable[[dict[str, Any] | None], None]:
+    if not enabled:
+        return lambda _r: None
+    from tqdm import tqdm
+
+    t = tqdm(total=total, desc=desc, unit="trial")
+    ok = [0]
+
+    def update(row: dict[str, Any] | None) -> None:
+        if row is None:
+            t.close()
+            return
+        ok[0] += int(row.get("outcome") == "DOCKED")
+        t.set_postfix(docked=ok[0], last=row.get("outcome"))
+        t.update(1)
+
+    return update
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def iter_rows(result: dict[str, Any]) -> Iterable[dict[str, Any]]:
+    """The per-trial rows of a campaign result."""
+    return iter(result["rows"])

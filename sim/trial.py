@@ -1,0 +1,330 @@
+"""One simulated docking trial (paper §7 protocol) and its ground-truth evaluation.
+
+A trial starts the vehicle at a seeded random pose in the tank (clear of walls and structure),
+gives the mission a rough panel fix (the true panel pose plus a seeded error, standing in for
+the future acoustic fix), optionally switches the §7 perturbation thruster on, runs the whole
+stack of the core (EKF-SLAM, ORB detector on rendered frames, mission, controller, allocator)
+on the :class:`~sim.simulator.Simulator`, and evaluates the run against ground truth — which the
+mission itself never sees.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from iauv_toolbox.config import Config
+from iauv_toolbox.geometry.layout import panel_frame, pose_in_front, structure_boxes
+from iauv_toolbox.geometry.rotations import wrap_angle
+from iauv_toolbox.mission.outcomes import Outcome, Phase
+from iauv_toolbox.runtime.assembly import build_runner
+from iauv_toolbox.runtime.faults import FaultyDetector, FaultyVehicle
+from iauv_toolbox.runtime.loop import RunResult
+from iauv_toolbox.types import BodyWrench, NedPose
+
+from .simulator import Simulator
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """Knobs of one trial beyond the configuration."""
+
+    seed: int = 0
+    perturbation: bool | None = None
+    """Perturbation thruster on/off; None = configuration."""
+    camera: bool = True
+    intervention_wrench: BodyWrench | None = None
+    """Extra body wrench applied while docked (the manipulation task's reaction)."""
+    start: NedPose | None = None
+    """Start pose; None = seeded random start."""
+    rough_panel: NedPose | None = None
+    """Rough panel fix; None = true pose plus the configured seeded error."""
+
+
+def sample_start(cfg: Config, rng: np.random.Generator) -> NedPose:
+    """A random start pose clear of the walls, the floor and the docking structure."""
+    ts = cfg.runtime.trial_start
+    size = np.array(cfg.tank.size_m)
+    margin = ts.wall_clearance_m + ts.vehicle_radius_m
+    p_panel, R = panel_frame(cfg.panel)
+    solid, funnels = structure_boxes(cfg.panel)
+    lo = np.min([b.lo for b in solid + funnels], axis=0)
+    hi = np.max([b.hi for b in solid + funnels], axis=0)
+    corners = np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+    world = p_panel + corners @ R.T
+    s_lo, s_hi = world.min(axis=0), world.max(axis=0)
+    keep_out = ts.structure_clearance_m + ts.vehicle_radius_m
+    for _ in range(10_000):
+        n = rng.uniform(margin, size[0] - margin)
+        e = rng.uniform(margin, size[1] - margin)
+        # distance from the structure's horizontal bounding box
+        dx = max(s_lo[0] - n, 0.0, n - s_hi[0])
+        dy = max(s_lo[1] - e, 0.0, e - s_hi[1])
+        if math.hypot(dx, dy) < keep_out:
+            continue
+        d = rng.uniform(*ts.depth_range_m)
+        yaw = rng.uniform(-math.pi, math.pi)
+        return NedPose(n, e, d, 0.0, 0.0, yaw)
+    raise RuntimeError("no start pose satisfies the trial_start clearances in this tank")
+
+
+def rough_panel_fix(cfg: Config, true_panel: NedPose, rng: np.random.Generator) -> NedPose:
+    """The true panel pose plus the configured seeded error (distance, depth, yaw)."""
+    rf = cfg.mission.rough_fix
+    ang = rng.uniform(-math.pi, math.pi)
+    dn, de = rf.position_error_m * math.cos(ang), rf.position_error_m * math.sin(ang)
+    dd = rng.normal(0.0, rf.depth_error_m)
+    dyaw = math.radians(rng.uniform(-rf.yaw_error_deg, rf.yaw_error_deg))
+    return NedPose(
+        true_panel.north_m + dn,
+        true_panel.east_m + de,
+        true_panel.down_m + dd,
+        0.0,
+        0.0,
+        float(wrap_angle(true_panel.yaw_rad + dyaw)),
+    )
+
+
+def _pose_error(pose: np.ndarray, ref_p: np.ndarray, ref_yaw: float) -> np.ndarray:
+    """[north, east, down, yaw] error of (n, e, d, roll, pitch, yaw) rows against a reference."""
+    e = np.empty((pose.shape[0], 4))
+    e[:, :3] = pose[:, :3] - ref_p
+    e[:, 3] = wrap_angle(pose[:, 5] - ref_yaw)
+    return e
+
+
+def evaluate(cfg: Config, result: RunResult, sim: Simulator, controller: object) -> dict[str, Any]:
+    """Ground-truth evaluation of a finished run (the numbers the report holds)."""
+    st_changes = result.recorder.phase_changes
+    a = result.recorder.arrays()
+    t = a["t_s"]
+    first = {ph: ts for ts, ph, _ in reversed(st_changes)}
+    push_s = first.get(Phase.PUSH.value)
+    docked_s = first.get(Phase.DOCKED.value)
+    start_s = st_changes[0][0] if st_changes else 0.0
+    phase2_s = first.get(Phase.APPROACH.value)
+
+    true_panel = sim.true_panel_pose()
+    out: dict[str, Any] = {}
+    pre_err: dict[str, float] | None = None
+    pre_err_est: dict[str, float] | None = None
+    if push_s is not None:
+        win = (t >= push_s - 1.0) & (t < push_s)
+        p_true, yaw_true = _front(true_panel, cfg.mission.predock_distance_m)
+        e = _pose_error(a["true_pose"][win], p_true, yaw_true).mean(axis=0)
+        pre_err = {"north_m": e[0], "east_m": e[1], "down_m": e[2], "yaw_rad": e[3]}
+        est_panel = a["est_panel"][win]
+        rows = []
+        for pose, lm in zip(a["est_pose"][win], est_panel, strict=True):
+            pe, ye = _front(NedPose.from_arrays(lm[:3], lm[3:]), cfg.mission.predock_distance_m)
+            rows.append(_pose_error(pose[None, :], pe, ye)[0])
+        ee = np.mean(rows, axis=0)
+        pre_err_est = {"north_m": ee[0], "east_m": ee[1], "down_m": ee[2], "yaw_rad": ee[3]}
+    ok = np.all(np.isfinite(a["est_pose"][:, :3]), axis=1) & np.all(
+        np.isfinite(a["true_pose"][:, :3]), axis=1
+    )
+    rmse = float(
+        np.sqrt(np.mean(np.sum((a["est_pose"][ok, :3] - a["true_pose"][ok, :3]) ** 2, axis=1)))
+    )
+    seated_now = bool(sim.contact_report().all_seated)
+    seated_series = np.asarray(result.recorder.seated, dtype=bool)
+    phases = np.asarray(result.recorder.phase)
+    hold_mask = phases == Phase.DOCKED.value
+    seated_at_declare = None
+    if docked_s is not None and len(seated_series) == len(t):
+        k = int(np.searchsorted(t, docked_s))
+        seated_at_declare = bool(seated_series[min(k, len(t) - 1)])
+    declared = docked_s is not None
+    # a DOCKED declaration is false if the probes were not seated when it was made, or if the
+    # mission ended DOCKED with the probes out of the funnels
+    false_docked = bool(
+        declared
+        and (seated_at_declare is False or (result.outcome is Outcome.DOCKED and not seated_now))
+    )
+    fb = getattr(controller, "fallback_fraction", 0.0)
+    out.update(
+        outcome=result.outcome.value,
+        docked=seated_now,
+        false_docked=false_docked,
+        seated_at_declare=seated_at_declare,
+        seated_fraction_while_holding=(
+            float(np.mean(seated_series[hold_mask]))
+            if hold_mask.any() and len(seated_series) == len(t)
+            else None
+        ),
+        time_to_dock_s=(docked_s - start_s) if docked_s is not None else None,
+        phase2_time_s=(docked_s - phase2_s)
+        if docked_s is not None and phase2_s is not None
+        else None,
+        prewaypoint_error=pre_err,
+        prewaypoint_error_estimated=pre_err_est,
+        localization_rmse_m=rmse,
+        controller=getattr(controller, "name", "?"),
+        mpc_fallback_fraction=float(fb() if callable(fb) else fb),
+        recoveries=0,
+        collisions=int(sim.contact_report().collision_events),
+        detections=result.detections,
+        frames=result.frames,
+        end_s=result.end_s,
+        phase_changes=[{"t_s": ts, "phase": ph, "reason": r} for ts, ph, r in st_changes],
+    )
+    return out
+
+
+def _front(panel: NedPose, distance_m: float) -> tuple[np.ndarray, float]:
+    from iauv_toolbox.mission.docking import pose_in_front_of
+
+    p, yaw = pose_in_front_of(panel, distance_m)
+    return p, yaw
+
+
+def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None) -> dict[str, Any]:
+    """Run one docking trial in the simulator; returns the report (and writes it to ``out_dir``)."""
+    wall0 = time.perf_counter()
+    rng = np.random.default_rng(opts.seed)
+    start = opts.start if opts.start is not None else sample_start(cfg, rng)
+    sim = Simulator(cfg, seed=opts.seed, camera=opts.camera, perturbation=opts.perturbation)
+    try:
+        sim.reset(start)
+        true_panel = sim.true_panel_pose()
+        rough = (
+            opts.rough_panel
+            if opts.rough_panel is not None
+            else rough_panel_fix(cfg, true_panel, rng)
+        )
+        holder: dict[str, Any] = {}
+        vehicle = FaultyVehicle(
+            sim,
+            cfg.runtime.faults,
+            np.random.default_rng(opts.seed + 1),
+            phase=lambda: holder["runner"].mission.status.phase.value,
+        )
+        intervention_on = [False]
+
+        def truth() -> NedPose:
+            return sim.true_state().pose
+
+        def on_tick(_t: float) -> None:
+            r = holder["runner"]
+            r.recorder.seated.append(bool(sim.contact_report().all_seated))
+            if opts.intervention_wrench is not None:
+                docked = r.mission.status.phase is Phase.DOCKED
+                if docked != intervention_on[0]:
+                    sim.set_external_wrench(opts.intervention_wrench if docked else BodyWrench())
+                    intervention_on[0] = docked
+
+        runner = build_runner(
+            cfg,
+            vehicle,
+            truth=truth,
+            collision=lambda: bool(sim.contact_report().hull_collision),
+            on_tick=on_tick,
+        )
+        runner.detector = FaultyDetector(
+            runner.detector, cfg.runtime.faults, np.random.default_rng(opts.seed + 2)
+        )
+        holder["runner"] = runner
+        result = runner.run(rough)
+        report = evaluate(cfg, result, sim, runner.controller)
+        report.update(
+            seed=opts.seed,
+            perturbation=bool(sim.perturbation_enabled),
+            recoveries=runner.mission.status.recoveries,
+            jams=runner.mission.status.jams,
+            search_waypoints=runner.mission.status.search_waypoints,
+            start_pose={
+                "north_m": start.north_m,
+                "east_m": start.east_m,
+                "down_m": start.down_m,
+                "yaw_rad": start.yaw_rad,
+            },
+            rough_panel={
+                "north_m": rough.north_m,
+                "east_m": rough.east_m,
+                "down_m": rough.down_m,
+                "yaw_rad": rough.yaw_rad,
+            },
+            true_panel={
+                "north_m": true_panel.north_m,
+                "east_m": true_panel.east_m,
+                "down_m": true_panel.down_m,
+                "yaw_rad": true_panel.yaw_rad,
+            },
+            faults={
+                "camera_frames_blacked_out": vehicle.blacked_out_frames,
+                "dvl_readings_dropped": vehicle.dropped_dvl,
+                "false_detections_injected": runner.detector.injected,
+            },
+            estimator=_estimator_stats(runner.estimator),
+            wall_time_s=time.perf_counter() - wall0,
+        )
+        if out_dir is not None:
+            write_outputs(cfg, report, result, out_dir, runner)
+        return report
+    finally:
+        sim.close()
+
+
+def _estimator_stats(est: object) -> dict[str, Any]:
+    stats = getattr(est, "stats", None)
+    if stats is None:
+        return {}
+    if hasattr(stats, "as_dict"):
+        return dict(stats.as_dict())
+    if isinstance(stats, dict):
+        return {k: (v if isinstance(v, int | float | str) else str(v)) for k, v in stats.items()}
+    return {"summary": str(stats)}
+
+
+def write_outputs(
+    cfg: Config, report: dict[str, Any], result: RunResult, out_dir: str | Path, runner: Any
+) -> None:
+    """report.json, trajectory.png and a camera frame with the matched keypoints drawn."""
+    from iauv_toolbox.runtime.plots import plot_trajectory
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(_jsonable(report), indent=2))
+    plot_trajectory(
+        result.recorder,
+        out / "trajectory.png",
+        title=f"{report['controller']} — seed {report['seed']} — {report['outcome']}",
+    )
+    frame = result.last_detection_frame or result.last_frame
+    if frame is not None:
+        import cv2
+
+        det = runner.detector.inner if hasattr(runner.detector, "inner") else runner.detector
+        draw = getattr(det, "draw", None)
+        img = draw(frame) if callable(draw) else frame.image
+        cv2.imwrite(str(out / "camera_keypoints.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+__all__ = [
+    "TrialOptions",
+    "evaluate",
+    "pose_in_front",
+    "rough_panel_fix",
+    "run_trial",
+    "sample_start",
+]
