@@ -1,0 +1,177 @@
+"""The docking state machine's logic alone, driven by hand-made estimates (no physics).
+
+Each test walks the machine through one branch of paper Fig. 3 by feeding it the estimate a
+perfect vehicle would have after obeying the previous goal. The closed-loop versions of the
+same branches, in the simulator, are in ``test_mission_sim.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iauv_toolbox.config import Config, load_config
+from iauv_toolbox.geometry.rotations import rot_z
+from iauv_toolbox.interfaces.controller import ForceRequest, WaypointRequest
+from iauv_toolbox.interfaces.detection import PanelDetection
+from iauv_toolbox.mission.docking import DockingMission, MissionInputs, pose_in_front_of
+from iauv_toolbox.mission.outcomes import LosGoal, Outcome, Phase
+from iauv_toolbox.types import BodyTwist, NedPose, VehicleState
+
+PANEL = NedPose(14.6, 4.0, 3.0, 0.0, 0.0, 0.0)
+
+
+class Landmark:
+    def __init__(self, pose: NedPose) -> None:
+        self.pose = pose
+
+
+def at(goal: object, t: float) -> VehicleState:
+    """The state of a vehicle sitting exactly on a goal, at rest."""
+    if isinstance(goal, WaypointRequest):
+        return VehicleState(t, NedPose(goal.north_m, goal.east_m, goal.down_m, 0, 0, goal.yaw_rad))
+    if isinstance(goal, LosGoal):
+        return VehicleState(t, NedPose(goal.north_m, goal.east_m, goal.down_m))
+    raise AssertionError(f"unexpected goal {goal}")
+
+
+def detection_from(state: VehicleState, panel: NedPose, t: float) -> PanelDetection:
+    """What a perfect detector reports of ``panel`` from ``state`` (yaw-only geometry)."""
+    R = rot_z(state.pose.yaw_rad)
+    p = R.T @ (panel.position - state.pose.position)
+    return PanelDetection(
+        t,
+        "panel",
+        p,
+        np.array([0, 0, panel.yaw_rad - state.pose.yaw_rad]),
+        np.eye(6) * 1e-6,
+        100,
+        0.5,
+    )
+
+
+def run(
+    mission: DockingMission,
+    steps: int,
+    dt: float,
+    panel_seen: bool,
+    *,
+    stall_push_at_m: float | None = None,
+    blind_after_homing_s: float | None = None,
+) -> list[object]:
+    """Drive the machine with a perfect vehicle; during the push the vehicle stops at the seated
+    distance (or at ``stall_push_at_m`` to emulate a jam)."""
+    cfg = mission.cfg
+    t = 0.0
+    state = VehicleState(0.0, NedPose(5.0, 4.0, 2.0))
+    goals = []
+    mapped = None
+    det = None
+    homing_t: float | None = None
+    for _ in range(steps):
+        t += dt
+        if panel_seen and mission.status.phase in (Phase.SEARCH, Phase.TRANSIT):
+            mapped = Landmark(PANEL)
+        if mission.status.phase is Phase.HOMING and homing_t is None:
+            homing_t = t
+        blind = (
+            blind_after_homing_s is not None
+            and homing_t is not None
+            and t - homing_t >= blind_after_homing_s
+            and mission.status.phase is Phase.HOMING
+        )
+        if mapped is not None and not blind:
+            det = detection_from(state, PANEL, t)
+        goal = mission.step(MissionInputs(t, state, mapped, det))
+        goals.append(goal)
+        if goal is None:
+            if mission.status.outcome is not None:
+                break
+            continue
+        if isinstance(goal, ForceRequest):
+            stop = stall_push_at_m if stall_push_at_m is not None else mission.seated_distance_m
+            p, yaw = pose_in_front_of(PANEL, stop)
+            state = VehicleState(t, NedPose(p[0], p[1], p[2], 0, 0, yaw), BodyTwist())
+        else:
+            state = at(goal, t)
+        if blind_after_homing_s is not None and mission.status.phase is Phase.RECOVERY:
+            blind_after_homing_s = None  # camera back after the recovery
+    del cfg
+    return goals
+
+
+def mission_with(**mission_overrides: object) -> DockingMission:
+    cfg = load_config(overrides={"mission": mission_overrides}) if mission_overrides else Config()
+    m = DockingMission(cfg)
+    m.reset(NedPose(13.5, 3.0, 3.2, 0, 0, math.radians(20)))
+    return m
+
+
+def test_no_panel_aborts_after_the_configured_viewpoints() -> None:
+    m = mission_with(search={"max_waypoints": 3, "dwell_s": 1.0})
+    run(m, 2000, 0.1, panel_seen=False)
+    assert m.status.outcome is Outcome.ABORTED_NO_PANEL
+    assert m.status.search_waypoints == 3
+
+
+def test_mapped_panel_leads_to_docked_after_hold() -> None:
+    m = mission_with(hold_s=5.0)
+    run(m, 5000, 0.1, panel_seen=True)
+    assert m.status.outcome is Outcome.DOCKED
+    phases = [c.phase for c in m.status.changes]
+    for ph in (Phase.APPROACH, Phase.ALIGN, Phase.HOMING, Phase.PREDOCK, Phase.PUSH, Phase.DOCKED):
+        assert ph in phases
+    assert m.status.recoveries == 0
+
+
+def test_push_stopped_at_the_rim_is_a_jam_never_docked() -> None:
+    """A vehicle stopped 10 cm short of the seated distance is jammed: retries, then aborts."""
+    m = mission_with(max_recoveries=2)
+    seated = m.seated_distance_m
+    run(m, 8000, 0.1, panel_seen=True, stall_push_at_m=seated + 0.10)
+    assert m.status.outcome is Outcome.ABORTED_RETRIES
+    assert m.status.docked_s is None
+    assert m.status.jams == 3
+
+
+def test_lost_detection_while_homing_returns_to_recovery_then_docks() -> None:
+    m = mission_with(hold_s=2.0)
+    goals = run(m, 8000, 0.1, panel_seen=True, blind_after_homing_s=3.0)
+    phases = [c.phase for c in m.status.changes]
+    assert Phase.RECOVERY in phases
+    assert m.status.recoveries >= 1
+    assert m.status.outcome is Outcome.DOCKED
+    assert goals  # ran
+
+
+def test_the_push_is_the_configured_force_with_depth_and_yaw_held() -> None:
+    m = mission_with(hold_s=1.0)
+    goals = run(m, 5000, 0.1, panel_seen=True)
+    pushes = [g for g in goals if isinstance(g, ForceRequest)]
+    assert pushes
+    p, yaw = pose_in_front_of(PANEL, m.cfg.mission.predock_distance_m)
+    assert pushes[0].x_n == pytest.approx(40.0)
+    assert pushes[0].hold_depth_m == pytest.approx(p[2], abs=1e-9)
+    assert pushes[0].hold_yaw_rad == pytest.approx(yaw, abs=1e-9)
+
+
+def test_estimator_that_never_initialises_is_an_estimator_failure() -> None:
+    m = mission_with()
+    t = 0.0
+    while m.status.outcome is None and t < 100:
+        t += 0.1
+        m.step(MissionInputs(t, None, None, None))
+    assert m.status.outcome is Outcome.ESTIMATOR_FAILURE
+    assert t == pytest.approx(m.cfg.mission.estimator_init_timeout_s, abs=0.2)
+
+
+def test_mission_times_out() -> None:
+    m = mission_with(timeout_s=20.0)
+    state = VehicleState(0.0, NedPose(5.0, 4.0, 2.0))
+    t = 0.0
+    while m.status.outcome is None and t < 100:
+        t += 0.1
+        m.step(MissionInputs(t, state, None, None))  # never moves, never sees the panel
+    assert m.status.outcome is Outcome.TIMEOUT
