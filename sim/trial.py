@@ -303,8 +303,10 @@ def write_outputs(
         import cv2
 
         det = runner.detector.inner if hasattr(runner.detector, "inner") else runner.detector
-        draw = getattr(det, "draw", None)
-        img = draw(frame) if callable(draw) else frame.image
+        from iauv_toolbox.perception.orb_detector import draw_debug
+
+        det.detect(frame)  # re-run on the kept frame so the debug drawing belongs to it
+        img = draw_debug(frame.image, det.last_debug)
         cv2.imwrite(str(out / "camera_keypoints.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
 

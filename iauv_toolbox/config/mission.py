@@ -90,8 +90,6 @@ class DockDetectionConfig(StrictModel):
 class MissionConfig(StrictModel):
     """Docking mission (paper §6)."""
 
-    panel_id: str = "panel"
-    """Landmark id of the docking panel in the EKF-SLAM map."""
     rough_fix: RoughFixConfig = RoughFixConfig()
     search: SearchConfig = SearchConfig()
     tolerances: TolerancesConfig = TolerancesConfig()

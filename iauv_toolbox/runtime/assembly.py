@@ -10,11 +10,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from ..config import Config
-from ..control.allocation import Allocator
-from ..control.factory import make_controller
+from ..control.factory import make_allocator, make_controller
 from ..control.guidance import LosGuidance
 from ..estimation.ekf_slam import EkfSlam
-from ..interfaces.controller import Request
+from ..interfaces.controller import Request, WaypointRequest
 from ..interfaces.vehicle import VehicleInterface
 from ..mission.outcomes import LosGoal
 from ..perception.orb_detector import PanelDetector
@@ -24,10 +23,12 @@ from .loop import CollisionSource, MissionRunner, TruthSource
 
 def make_los_law(cfg: Config) -> Callable[[VehicleState, LosGoal], Request]:
     """LOS pure pursuit (paper eq. 19-20) from the configured guidance constants."""
-    guidance = LosGuidance(cfg)
+    guidance = LosGuidance(cfg.control, cfg.vehicle)
 
     def law(state: VehicleState, goal: LosGoal) -> Request:
-        return guidance.request(state, goal.north_m, goal.east_m, goal.down_m)
+        # LOS ignores the waypoint's yaw: the bearing becomes the desired yaw (eq. 19)
+        wp = WaypointRequest(goal.north_m, goal.east_m, goal.down_m, state.pose.yaw_rad)
+        return guidance.request(state, wp)
 
     return law
 
@@ -40,13 +41,14 @@ def build_runner(
     on_tick: Callable[[float], None] | None = None,
 ) -> MissionRunner:
     """A :class:`MissionRunner` with the stack the configuration asks for."""
+    allocator = make_allocator(cfg)
     return MissionRunner(
         cfg,
         vehicle,
-        estimator=EkfSlam(cfg),
-        detector=PanelDetector(cfg),
-        controller=make_controller(cfg),
-        allocator=Allocator(cfg.vehicle, cfg.control.allocation),
+        estimator=EkfSlam.from_config(cfg),
+        detector=PanelDetector.from_config(cfg),
+        controller=make_controller(cfg, allocator),
+        allocator=allocator,
         los=make_los_law(cfg),
         truth=truth,
         collision=collision,

@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -23,7 +23,7 @@ from ..interfaces.controller import Controller, Request
 from ..interfaces.detection import PanelDetection
 from ..interfaces.measurements import CameraFrame, Measurement, ThrusterCommand
 from ..interfaces.vehicle import VehicleInterface
-from ..mission.docking import DockingMission, Goal, LandmarkView, MissionInputs
+from ..mission.docking import DockingMission, Goal, MissionInputs
 from ..mission.outcomes import LosGoal, Outcome
 from ..types import BodyWrench, NedPose, VehicleState
 from .recorder import Recorder
@@ -32,17 +32,20 @@ log = logging.getLogger(__name__)
 
 
 class Estimator(Protocol):
-    """What the loop needs of the EKF-SLAM."""
+    """What the loop needs of the EKF-SLAM (:class:`~iauv_toolbox.estimation.ekf_slam.EkfSlam`)."""
 
-    def process(self, measurement: Measurement) -> object: ...
+    @property
+    def initialised(self) -> bool: ...
 
-    def process_detection(self, detection: PanelDetection) -> object: ...
+    def process(self, m: object) -> Any: ...
 
-    def vehicle_state(self, at_s: float | None = None) -> VehicleState | None: ...
+    def process_detection(self, det: PanelDetection) -> Any: ...
 
-    def landmark(self, landmark_id: str) -> LandmarkView | None: ...
+    def vehicle_state(self, at_s: float | None = None) -> VehicleState: ...
 
-    def healthy(self, now_s: float) -> bool: ...
+    def landmark(self, landmark_id: str) -> Any: ...
+
+    def ahrs_stale(self, now_s: float) -> bool: ...
 
 
 class Detector(Protocol):
@@ -107,6 +110,7 @@ class MissionRunner:
         self.truth = truth
         self.collision = collision
         self.on_tick = on_tick
+        self.panel_id = cfg.perception.landmark_id
         self.recorder = Recorder()
         self._last_detection: PanelDetection | None = None
         self._last_detection_frame: CameraFrame | None = None
@@ -125,8 +129,8 @@ class MissionRunner:
                 return
             self._detections += 1
             self.recorder.detections_t_s.append(det.stamp_s)
-            accepted = self.estimator.process_detection(det)
-            if accepted is False:
+            res = self.estimator.process_detection(det)
+            if getattr(getattr(res, "outcome", None), "value", None) in ("gated", "invalid"):
                 self.recorder.detections_gated_t_s.append(det.stamp_s)
                 return
             self._last_detection = det
@@ -159,9 +163,9 @@ class MissionRunner:
             for m in self.vehicle.advance(t_next):
                 self._handle(m)
             t = self.vehicle.clock_s()
-            state = self.estimator.vehicle_state(t)
-            panel = self.estimator.landmark(self.cfg.mission.panel_id)
-            ok = self.estimator.healthy(t)
+            ok = not self.estimator.ahrs_stale(t)
+            state = self.estimator.vehicle_state(t) if self.estimator.initialised and ok else None
+            panel = self.estimator.landmark(self.panel_id)
             goal = self.mission.step(MissionInputs(t, state, panel, self._last_detection, ok))
             if self.collision is not None and self.collision():
                 self.mission.finish(Outcome.COLLISION, t, "hull collision reported by the vehicle")
