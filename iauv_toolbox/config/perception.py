@@ -1,9 +1,187 @@
-"""Panel detector configuration (paper §4.1)."""
+"""Panel detector configuration (paper §4.1).
+
+The detector (``iauv_toolbox.perception``) matches ORB features of the camera image against
+ORB features of the template image taken at several scales, fits a RANSAC homography,
+solves planar PnP (IPPE + Levenberg-Marquardt), refines the homography photometrically
+(ECC) and checks the result before it hands a :class:`~iauv_toolbox.interfaces.PanelDetection`
+to the estimator. The target's metric size and template file are in ``panel.target``.
+"""
 
 from __future__ import annotations
+
+from pydantic import Field, model_validator
 
 from .base import StrictModel
 
 
+class OrbConfig(StrictModel):
+    """ORB feature extraction (Rublee et al. 2011), same settings for template and image."""
+
+    image_features: int = Field(800, ge=50, le=20000)
+    """Maximum number of keypoints extracted from a camera image [-]."""
+    template_features_per_scale: int = Field(200, ge=20, le=5000)
+    """Maximum number of keypoints extracted from each template scale [-]."""
+    scale_factor: float = Field(1.2, gt=1.0, le=2.0)
+    """Ratio between ORB pyramid levels [-]."""
+    image_levels: int = Field(3, ge=1, le=16)
+    """ORB pyramid levels on the camera image [-]."""
+    template_levels: int = Field(2, ge=1, le=16)
+    """ORB pyramid levels on each template scale [-]."""
+    patch_size_px: int = Field(15, ge=7, le=63)
+    """ORB descriptor patch size (also the border left out) [px]; small patches keep keypoints
+    on a target only ~60 px wide (4 m away)."""
+    fast_threshold: int = Field(7, ge=1, le=100)
+    """FAST corner threshold [grey levels]."""
+
+
+class TemplateConfig(StrictModel):
+    """How the template image is turned into features at several scales (an image pyramid)."""
+
+    widths_px: tuple[int, ...] = (800, 560, 400, 280, 200, 140, 100, 70)
+    """Template widths the features are computed at [px]. Together with the image pyramid they
+    must cover the target's size in the image over the whole approach: ~60 px at 4 m to
+    ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera."""
+    min_keypoints: int = Field(40, ge=4)
+    """A template yielding fewer keypoints in total is rejected as featureless [-]."""
+
+    @model_validator(mode="after")
+    def _widths(self) -> TemplateConfig:
+        if not self.widths_px or any(w < 16 for w in self.widths_px):
+            raise ValueError("perception.template.widths_px must be non-empty, each >= 16 px")
+        return self
+
+
+class MatchingConfig(StrictModel):
+    """Descriptor matching and the RANSAC homography."""
+
+    ratio: float = Field(0.8, gt=0.0, le=1.0)
+    """Lowe ratio test: best / second-best Hamming distance must be below this [-]."""
+    min_matches: int = Field(15, ge=4)
+    """Minimum matched keypoints (after the ratio test) for a detection (paper §4.1) [-]."""
+    min_inliers: int = Field(12, ge=4)
+    """Minimum RANSAC homography inliers [-]."""
+    min_inlier_ratio: float = Field(0.25, gt=0.0, le=1.0)
+    """Minimum fraction of matches that are homography inliers [-]."""
+    ransac_threshold_px: float = Field(3.0, gt=0.0)
+    """RANSAC reprojection threshold [px]."""
+    ransac_max_iters: int = Field(2000, ge=10)
+    """RANSAC iteration cap [-]."""
+    ransac_confidence: float = Field(0.995, gt=0.0, lt=1.0)
+    """RANSAC confidence [-]."""
+
+
+class ZoomConfig(StrictModel):
+    """Second look at a small, far target: when the full image gives a homography with too few
+    inliers, the region it points at is cut out, enlarged and matched again."""
+
+    enabled: bool = True
+    """Try the zoomed second pass."""
+    factor: float = Field(2.5, gt=1.0, le=6.0)
+    """Enlargement of the region [-]."""
+    min_inliers: int = Field(5, ge=4)
+    """First-pass homography inliers needed to locate the region [-]."""
+    max_region_px: int = Field(220, ge=32)
+    """Only regions (target box plus margin) up to this size are zoomed [px]."""
+    margin: float = Field(0.4, ge=0.0, le=2.0)
+    """Margin added around the projected target, as a fraction of its size [-]."""
+    features: int = Field(500, ge=50)
+    """ORB keypoints extracted from the enlarged region [-]."""
+
+
+class RefinementConfig(StrictModel):
+    """Photometric (ECC) refinement of the homography and verification by correlation."""
+
+    enabled: bool = True
+    """Refine the feature homography with ECC (cv2.findTransformECC) before the final PnP."""
+    max_template_width_px: int = Field(160, ge=32, le=2000)
+    """The template is resampled to its size in the image, at most this wide [px]."""
+    min_template_width_px: int = Field(48, ge=16)
+    """... and at least this wide [px]."""
+    iterations: int = Field(30, ge=1, le=500)
+    """ECC iteration cap [-]."""
+    epsilon: float = Field(1e-4, gt=0.0)
+    """ECC convergence threshold on the warp increment [-]."""
+    gauss_filter_px: int = Field(3, ge=1, le=15)
+    """ECC Gaussian pre-filter size (odd) [px]."""
+    min_correlation: float = Field(0.55, ge=-1.0, le=1.0)
+    """Reject the detection when the template and the warped image correlate less than this
+    (zero-mean normalised correlation over the visible target) [-]."""
+    max_corner_shift_px: float = Field(8.0, gt=0.0)
+    """Reject when ECC moves any visible target corner farther than this from the feature
+    solution (it converged elsewhere) [px]."""
+    min_visible_fraction: float = Field(0.25, gt=0.0, le=1.0)
+    """Fraction of the target that must be inside the image for ECC to run [-]."""
+
+
+class PlausibilityConfig(StrictModel):
+    """Rejection of degenerate homographies and implausible poses."""
+
+    min_target_area_px: float = Field(1200.0, gt=0.0)
+    """The projected target (whole quad) must cover at least this many pixels [px^2]."""
+    max_homography_condition: float = Field(1.0e7, gt=1.0)
+    """Upper limit on the condition number of the (pixel-normalised) homography [-]."""
+    min_support_fraction: float = Field(0.04, gt=0.0, le=1.0)
+    """The homography inliers' convex hull must cover at least this fraction of the target's
+    area (a pose from a small cluster of points is ill-conditioned) [-]."""
+    max_reprojection_rms_px: float = Field(2.5, gt=0.0)
+    """RMS reprojection error of the inliers under the final pose [px]."""
+    min_range_m: float = Field(0.2, gt=0.0)
+    """Nearest plausible camera-to-target distance [m]."""
+    max_range_m: float = Field(8.0, gt=0.0)
+    """Farthest plausible camera-to-target distance [m]."""
+    max_view_angle_deg: float = Field(65.0, gt=0.0, lt=90.0)
+    """Largest angle between the viewing ray and the target normal (target facing the camera) [deg]."""
+    max_relative_tilt_deg: float = Field(30.0, gt=0.0, le=180.0)
+    """Largest roll or pitch of the panel relative to the vehicle body (the panel is upright and
+    the vehicle passively stable) [deg]; only applied when detecting in the body frame."""
+
+    @model_validator(mode="after")
+    def _ranges(self) -> PlausibilityConfig:
+        if self.min_range_m >= self.max_range_m:
+            raise ValueError("perception.plausibility.min_range_m must be < max_range_m")
+        return self
+
+
+class CovarianceConfig(StrictModel):
+    """Measurement covariance handed to the EKF.
+
+    First-order model: Sigma_cam = (k * sigma_px)^2 (J^T J)^-1, with J the Jacobian of the
+    inlier reprojections with respect to the camera-frame pose (rotation vector,
+    translation), sigma_px the inliers' RMS reprojection residual (floored), and k the
+    ratio of the refined pose's error to what features alone would give. It grows with
+    range (smaller target, flatter Jacobian), with fewer inliers and with worse residuals.
+    It is mapped to the body frame ``[position, rpy]`` by the pose Jacobian, and a floor
+    (calibration, refraction, texture-mapping errors) is added.
+    """
+
+    pixel_sigma_floor_px: float = Field(0.5, gt=0.0)
+    """Lower bound on the per-keypoint pixel noise [px]."""
+    refined_scale: float = Field(0.5, gt=0.0)
+    """k when the ECC refinement was applied [-] (features alone: 1)."""
+    position_floor_m: float = Field(0.003, ge=0.0)
+    """Standard deviation added to each position axis [m]."""
+    angle_floor_deg: float = Field(0.1, ge=0.0)
+    """Standard deviation added to each angle [deg]."""
+
+
 class PerceptionConfig(StrictModel):
     """ORB panel detector."""
+
+    landmark_id: str = "panel"
+    """Identifier of the landmark the detections are of (EKF-SLAM landmark key)."""
+    orb: OrbConfig = OrbConfig()
+    """ORB feature extraction."""
+    template: TemplateConfig = TemplateConfig()
+    """Template feature pyramid."""
+    matching: MatchingConfig = MatchingConfig()
+    """Matching and homography."""
+    zoom: ZoomConfig = ZoomConfig()
+    """Zoomed second pass for far targets."""
+    refinement: RefinementConfig = RefinementConfig()
+    """Photometric refinement and verification."""
+    plausibility: PlausibilityConfig = PlausibilityConfig()
+    """Degeneracy and plausibility checks."""
+    covariance: CovarianceConfig = CovarianceConfig()
+    """Measurement covariance model."""
+    max_image_pixels: int = Field(40_000_000, ge=4096)
+    """Images larger than this are refused (``iauv detect`` on a huge file) [px]."""
