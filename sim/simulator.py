@@ -1,0 +1,524 @@
+"""The MuJoCo simulator of the Girona 500 in its tank: implements ``VehicleInterface``.
+
+Time stepping
+-------------
+MuJoCo integrates with ``implicitfast`` at ``cfg.sim.physics_step_s`` (2 ms by default). Every
+``cfg.sim.hydro_substeps`` physics steps (a *tick*, 10 ms by default) the simulator
+
+1. reads the state, advances the water current and the perturbation jet,
+2. computes the body wrench of quadratic + linear translational damping on the water-relative
+   velocity, weight at the CG, buoyancy at the CB, the external test wrench and the
+   added-mass remainder (:mod:`sim.hydrodynamics`), and writes it to ``xfrc_applied``, where
+   it is held for the tick (``mujoco.mj_step(m, d, nstep)``),
+3. after the tick, polls the sensors (:class:`sim.sensors.SensorSuite`), the contact monitor
+   and, at the camera rate, renders a frame that is delivered ``latency_s`` after its stamp.
+
+Thrust is not held: each thruster is a MuJoCo actuator whose ``filterexact`` dynamics integrate
+the first-order lag every physics step, and the linear rotational damping is MuJoCo joint
+damping, integrated implicitly every step. ``tests/sim/test_dynamics.py`` checks that holding
+the rest over a tick changes a manoeuvre by less than its stated tolerance against
+``hydro_substeps = 1``. The tick grid is fixed in simulated time, so a run does not depend on
+how callers split their ``advance`` calls.
+
+Collision detection is switched off during ticks in which the vehicle's bounding sphere is
+clear of every collidable world geom's bounding box by more than the distance it can travel in
+the tick plus a margin (a conservative broad phase in Python that saves MuJoCo's per-step
+collision pass in open water); contacts are computed normally near the walls and the panel.
+
+Determinism: every random source (current, perturbation, sensors) is a child of
+``numpy.random.SeedSequence(seed)``; the same seed and the same commands give the same run.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco  # noqa: E402
+
+from iauv_toolbox.config import Config  # noqa: E402
+from iauv_toolbox.geometry.layout import pose_in_front  # noqa: E402
+from iauv_toolbox.geometry.rotations import matrix_to_rpy, rpy_to_matrix  # noqa: E402
+from iauv_toolbox.interfaces.measurements import (  # noqa: E402
+    CameraFrame,
+    Measurement,
+    ThrusterCommand,
+)
+from iauv_toolbox.types import BodyTwist, BodyWrench, NedPose, VehicleState  # noqa: E402
+
+from .frames import F, matrix_to_quat  # noqa: E402
+from .hydrodynamics import (  # noqa: E402
+    added_mass_residual_wrench,
+    damping_wrench,
+    restoring_wrench,
+    split_added_mass,
+    submerged_fraction,
+)
+from .mjcf import build_model_xml  # noqa: E402
+from .mjcf_vehicle import FREE_JOINT, VEHICLE_BODY  # noqa: E402
+from .perturbation import PerturbationThruster  # noqa: E402
+from .thrusters import ThrusterBank  # noqa: E402
+from .water_current import WaterCurrent  # noqa: E402
+
+FloatArray = NDArray[np.float64]
+
+#: Extra clearance of the conservative collision broad phase [m] (beyond travel in a tick).
+_BROADPHASE_MARGIN_M = 0.1
+#: F v for a vector and F M F for a matrix, as element-wise sign patterns (see sim.frames)
+_FLIP = np.diag(F).copy()
+_FLIP_RF = np.outer(_FLIP, _FLIP)
+
+
+@dataclass(frozen=True)
+class WrenchBreakdown:
+    """Body-frame wrenches acting at the last tick, about the CG [N, N m]."""
+
+    thrusters: BodyWrench
+    damping: BodyWrench
+    """All damping, including the implicitly integrated linear rotational part."""
+    restoring: BodyWrench
+    """Weight at the CG plus buoyancy at the CB."""
+    external: BodyWrench
+    perturbation: BodyWrench
+    """The part of the damping caused by the perturbation jet."""
+    added_mass_residual: BodyWrench
+
+
+class Simulator:
+    """Simulated Girona 500 in the tank with the docking panel (a ``VehicleInterface``).
+
+    Parameters
+    ----------
+    cfg : Config
+        The whole configuration.
+    seed : int
+        Seed of every random process (current, perturbation schedule, sensor noise).
+    camera : bool
+        Render camera frames at ``cfg.vehicle.camera.rate_hz`` and deliver them from
+        :meth:`advance`.
+    perturbation : bool, optional
+        Run the §7 perturbation thruster; ``None`` takes ``cfg.sim.perturbation.enabled``.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        seed: int = 0,
+        camera: bool = True,
+        perturbation: bool | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.seed = int(seed)
+        self.camera_enabled = bool(camera)
+        self.perturbation_enabled = (
+            cfg.sim.perturbation.enabled if perturbation is None else bool(perturbation)
+        )
+        v = cfg.vehicle
+        self.model = mujoco.MjModel.from_xml_string(build_model_xml(cfg))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+        jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, FREE_JOINT)
+        self._qadr = int(m.jnt_qposadr[jid])
+        self._vadr = int(m.jnt_dofadr[jid])
+
+        self._dt = float(m.opt.timestep)
+        self._k = int(cfg.sim.hydro_substeps)
+        self._tick_s = self._k * self._dt
+
+        # --- hydrodynamic parameters -----------------------------------------------------
+        split = split_added_mass(v.mass_kg, v.inertia_kg_m2, v.added_mass)
+        self._am_residual = split.residual_translational_kg
+        self._has_am_residual = bool(np.any(self._am_residual != 0.0))
+        self._d_lin_all = np.array(v.damping_linear, dtype=np.float64)
+        self._d_lin = self._d_lin_all.copy()
+        self._d_lin[3:] = 0.0  # rotational linear damping: MuJoCo joint damping (implicit)
+        m.dof_damping[self._vadr + 3 : self._vadr + 6] = self._d_lin_all[3:]
+        self._d_quad = np.array(v.damping_quadratic, dtype=np.float64)
+        self._weight_n = v.mass_kg * v.gravity_m_s2
+        self._buoyancy_full_n = self._weight_n + v.net_buoyancy_n
+        self._r_cb = np.array(v.center_of_buoyancy_m, dtype=np.float64)
+        self._rho = cfg.tank.water_density_kg_m3
+
+        self.thrusters = ThrusterBank(v)
+        self._mat9 = np.zeros(9)
+        self._zero6 = np.zeros(6)
+        self._contact_bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        self._clear_m: float = -math.inf
+        self._broadphase_setup()
+
+        # --- optional parts built by the world helpers -------------------------------------
+        self._renderer: Any = None
+        self._contacts: Any = self._make_contact_monitor()
+        self.rejected_commands = 0
+        """Commands refused by :meth:`command` (wrong type or length)."""
+        self._closed = False
+        p, yaw = pose_in_front(cfg.panel, cfg.mission.approach_distance_m)
+        self.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
+
+    # ------------------------------------------------------------------ construction helpers
+    def _make_contact_monitor(self) -> Any:
+        try:
+            from .contacts import ContactMonitor
+        except ImportError:
+            return None
+        return ContactMonitor(self.model, self.cfg)
+
+    def _make_sensors(self, rng: np.random.Generator) -> Any:
+        try:
+            from .sensors import SensorSuite
+        except ImportError:
+            return None
+        return SensorSuite(self.cfg, rng)
+
+    def _make_renderer(self) -> Any:
+        if self._renderer is None:
+            from .camera import CameraRenderer
+
+            self._renderer = CameraRenderer(self.model, self.cfg)
+        return self._renderer
+
+    def _broadphase_setup(self) -> None:
+        """World AABBs of collidable static geoms and the vehicle's bounding radius."""
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        veh = m.geom_bodyid == self._body
+        world_coll = (~veh) & ((m.geom_contype != 0) | (m.geom_conaffinity != 0))
+        lo, hi = [], []
+        for g in np.flatnonzero(world_coll):
+            c_loc, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            R = d.geom_xmat[g].reshape(3, 3)
+            c = d.geom_xpos[g] + R @ c_loc
+            ext = np.abs(R) @ half + m.geom_margin[g]
+            lo.append(c - ext)
+            hi.append(c + ext)
+        self._aabb_lo = np.array(lo).reshape(-1, 3)
+        self._aabb_hi = np.array(hi).reshape(-1, 3)
+        # geom_pos is relative to the body origin; rbound bounds the geom around its centre
+        vg = np.flatnonzero(veh)
+        reach = np.linalg.norm(m.geom_pos[vg], axis=1) + m.geom_rbound[vg] + m.geom_margin[vg]
+        self._vehicle_radius_m = float(np.max(reach)) if vg.size else 0.0
+
+    def _contacts_needed(self, p_mj: FloatArray, speed_m_s: float) -> bool:
+        """Conservative advancement: can the vehicle touch a world geom during this tick?
+
+        ``self._clear_m`` is a lower bound of the free space around the vehicle's bounding
+        sphere; it shrinks by the largest distance any vehicle point can travel per tick and is
+        recomputed from the world boxes only when it runs low.
+        """
+        travel = speed_m_s * self._tick_s + _BROADPHASE_MARGIN_M
+        self._clear_m -= speed_m_s * self._tick_s
+        if self._clear_m > travel:
+            return False
+        if self._aabb_lo.shape[0] == 0:
+            self._clear_m = math.inf
+            return False
+        gap = np.maximum(np.maximum(self._aabb_lo - p_mj, p_mj - self._aabb_hi), 0.0)
+        dmin = math.sqrt(float(np.min(np.einsum("ij,ij->i", gap, gap))))
+        self._clear_m = dmin - self._vehicle_radius_m
+        return self._clear_m <= travel
+
+    # ----------------------------------------------------------------------- VehicleInterface
+    @property
+    def n_thrusters(self) -> int:
+        """Number of thrusters (5 on the Girona 500)."""
+        return self.thrusters.n
+
+    def clock_s(self) -> float:
+        """Simulated time since the last :meth:`reset` [s]."""
+        return self._step * self._dt
+
+    def reset(self, pose: NedPose, twist: BodyTwist | None = None, seed: int | None = None) -> None:
+        """Put the vehicle at ``pose`` with body ``twist`` (over ground), clock to 0.
+
+        Thrusters idle, external wrench cleared, current, perturbation and sensors re-seeded
+        from ``seed`` (default: the constructor's seed), so a reset run is reproducible.
+        """
+        if seed is not None:
+            self.seed = int(seed)
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        tw = twist if twist is not None else BodyTwist()
+        R = rpy_to_matrix(pose.roll_rad, pose.pitch_rad, pose.yaw_rad)
+        q = self._qadr
+        d.qpos[q : q + 3] = F @ pose.position
+        d.qpos[q + 3 : q + 7] = matrix_to_quat(F @ R @ F)
+        nu = tw.as_array()
+        w = self._vadr
+        d.qvel[w : w + 3] = F @ (R @ nu[:3])
+        d.qvel[w + 3 : w + 6] = F @ nu[3:]
+        mujoco.mj_forward(m, d)
+
+        ss = np.random.SeedSequence(self.seed)
+        s_current, s_pert, s_sensors = ss.spawn(3)
+        self.current = WaterCurrent(self.cfg.sim.current, np.random.default_rng(s_current))
+        self.perturbation: PerturbationThruster | None = None
+        if self.perturbation_enabled:
+            self.perturbation = PerturbationThruster(
+                self.cfg.sim.perturbation,
+                self.cfg.panel,
+                self.cfg.vehicle,
+                self._rho,
+                np.random.default_rng(s_pert),
+            )
+        self._sensors = self._make_sensors(np.random.default_rng(s_sensors))
+        if self._contacts is not None and hasattr(self._contacts, "reset"):
+            self._contacts.reset()
+        self.thrusters.reset()
+        d.ctrl[:] = 0.0
+        self._external = np.zeros(6)
+        self._step = 0
+        self._forces_t_s = -1.0
+        self._clear_m = -math.inf  # forces a full broad-phase check at the first tick
+        self._pert_force_body = np.zeros(6)
+        z = np.zeros(6)
+        self._last_raw = (z, z, z, z, z, z)
+        self._prev_nu_r: FloatArray | None = None
+        self._water_ned = self.current.velocity_ned_m_s
+        self._pending: list[tuple[float, int, Measurement]] = []
+        self._seq = 0
+        self._next_frame_s = 0.0
+        self._on_tick()  # readings (and the first frame) at t = 0
+
+    def command(self, cmd: ThrusterCommand) -> None:
+        """Hold new thruster setpoints (in [-1, 1]) until the next command.
+
+        Raises
+        ------
+        TypeError
+            ``cmd`` is not a ThrusterCommand.
+        ValueError
+            Wrong number of setpoints or non-finite values. The previous setpoints stay in
+            force and the rejection is counted in :attr:`rejected_commands`.
+        """
+        if not isinstance(cmd, ThrusterCommand):
+            self.rejected_commands += 1
+            raise TypeError(f"command() takes a ThrusterCommand, got {type(cmd).__name__}")
+        try:
+            forces = self.thrusters.set(cmd.setpoints)
+        except ValueError:
+            self.rejected_commands += 1
+            raise
+        self.data.ctrl[:] = forces
+
+    def advance(self, until_s: float) -> list[Measurement]:
+        """Run the physics to ``until_s`` (rounded to the nearest physics step) and return the
+        measurements delivered meanwhile, in order of delivery.
+
+        Raises
+        ------
+        ValueError
+            ``until_s`` is not finite or lies in the past.
+        """
+        if not math.isfinite(until_s):
+            raise ValueError(f"advance(until_s): until_s must be finite, is {until_s}")
+        target = int(round(until_s / self._dt))
+        if target < self._step:
+            raise ValueError(
+                f"advance(until_s={until_s}): the clock is already at {self.clock_s():.6f} s"
+            )
+        m, d, k = self.model, self.data, self._k
+        while self._step < target:
+            into = self._step % k
+            if into == 0:
+                self._update_forces()
+            n = min(k - into, target - self._step)
+            mujoco.mj_step(m, d, n)
+            self._step += n
+            if self._step % k == 0:
+                self._on_tick()
+        return self._deliver(self.clock_s())
+
+    def close(self) -> None:
+        """Release the renderer; safe to call twice."""
+        if self._renderer is not None and hasattr(self._renderer, "close"):
+            self._renderer.close()
+        self._renderer = None
+        self._closed = True
+
+    def __enter__(self) -> Simulator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ---------------------------------------------------------------- ground truth and hooks
+    def _pose_twist(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """(position NED, R body->NED, body twist over ground)."""
+        d, q, w = self.data, self._qadr, self._vadr
+        p = _FLIP * d.qpos[q : q + 3]
+        mujoco.mju_quat2Mat(self._mat9, d.qpos[q + 3 : q + 7])
+        R = self._mat9.reshape(3, 3) * _FLIP_RF  # F R_mj F
+        nu = np.empty(6)
+        nu[:3] = R.T @ (_FLIP * d.qvel[w : w + 3])
+        nu[3:] = _FLIP * d.qvel[w + 3 : w + 6]
+        return p, R, nu
+
+    def true_state(self) -> VehicleState:
+        """Ground-truth pose (NED) and body twist over ground (not relative to the water)."""
+        p, R, nu = self._pose_twist()
+        return VehicleState(
+            stamp_s=self.clock_s(),
+            pose=NedPose.from_arrays(p, matrix_to_rpy(R)),
+            twist=BodyTwist.from_array(nu),
+        )
+
+    def true_panel_pose(self) -> NedPose:
+        """Pose of the target centre in NED (roll = pitch = 0, yaw = docking heading)."""
+        pp = self.cfg.panel.pose
+        return NedPose(pp.north_m, pp.east_m, pp.down_m, 0.0, 0.0, math.radians(pp.yaw_deg))
+
+    def set_external_wrench(self, wrench: BodyWrench) -> None:
+        """Persistent extra body-frame wrench at the CG (tests, manipulation loads).
+
+        Takes effect at the next tick.
+        """
+        if not isinstance(wrench, BodyWrench):
+            raise TypeError(f"set_external_wrench takes a BodyWrench, got {type(wrench).__name__}")
+        self._external = wrench.as_array()
+
+    def set_current(self, ned_m_s: ArrayLike) -> None:
+        """Override the constant part of the water current [m/s] NED (from the next tick)."""
+        self.current.set_constant(ned_m_s)
+
+    def water_velocity_ned_m_s(self) -> FloatArray:
+        """Current plus perturbation jet at the vehicle, as used at the last tick [m/s] NED."""
+        return self._water_ned.copy()
+
+    def thruster_forces_n(self) -> FloatArray:
+        """Produced (lagged) force of each thruster [N]."""
+        return np.array(self.data.act[: self.thrusters.n], dtype=np.float64)
+
+    def thruster_commanded_forces_n(self) -> FloatArray:
+        """Steady-state force each thruster is commanded to [N] (curve and saturation)."""
+        return np.array(self.data.ctrl[: self.thrusters.n], dtype=np.float64)
+
+    def perturbation_force_on_vehicle_n(self) -> FloatArray:
+        """Body-frame force the perturbation jet causes now (through the damping) [N]."""
+        return self._pert_force_body[:3].copy()
+
+    def wrench_breakdown(self) -> WrenchBreakdown:
+        """The body wrenches that acted in the last tick, by cause (thrusters: now)."""
+        nu, damp, restoring, external, pert, am = self._last_raw
+        rot_damp = np.zeros(6)
+        rot_damp[3:] = -self._d_lin_all[3:] * nu[3:]
+        return WrenchBreakdown(
+            thrusters=BodyWrench.from_array(self.thrusters.B @ self.thruster_forces_n()),
+            damping=BodyWrench.from_array(damp + rot_damp),
+            restoring=BodyWrench.from_array(restoring),
+            external=BodyWrench.from_array(external),
+            perturbation=BodyWrench.from_array(pert),
+            added_mass_residual=BodyWrench.from_array(am),
+        )
+
+    def render_camera(self) -> CameraFrame:
+        """Render a frame now from the true pose (no latency), e.g. for detector tests."""
+        self._kinematics_for_render()
+        frame: CameraFrame = self._make_renderer().render(self.data, self.clock_s())
+        return frame
+
+    def contact_report(self) -> Any:
+        """The contact monitor's report (seated probes, hull collisions, event log)."""
+        if self._contacts is None:
+            raise RuntimeError("sim.contacts is not available in this build")
+        return self._contacts.report()
+
+    # ---------------------------------------------------------------------------- internals
+    def _update_forces(self) -> None:
+        """Recompute the held wrench at a tick start (see the module docstring)."""
+        t = self.clock_s()
+        first = self._forces_t_s < 0.0
+        if not first:
+            self.current.step(self._tick_s)
+        p, R, nu = self._pose_twist()
+        current = self.current.velocity_ned_m_s
+        water = current
+        if self.perturbation is not None:
+            self.perturbation.step(t, 0.0 if first else self._tick_s)
+            water = current + self.perturbation.water_velocity_ned(p, R)
+        self._water_ned = water
+        # damping on the velocity relative to the water: -D(nu_r) nu_r
+        nu_r = nu.copy()
+        nu_r[:3] -= R.T @ water
+        damp = damping_wrench(nu_r, self._d_lin, self._d_quad)
+        if self.perturbation is not None:
+            nu_c = nu.copy()
+            nu_c[:3] -= R.T @ current
+            self._pert_force_body = damp - damping_wrench(nu_c, self._d_lin, self._d_quad)
+        # weight at the CG, buoyancy at the CB: -g(eta) (Fossen 2011, eq. 4.6)
+        cb_depth = p[2] + float(R[2, :] @ self._r_cb)
+        buoy = self._buoyancy_full_n * submerged_fraction(
+            cb_depth, self.cfg.sim.surface_transition_m
+        )
+        restoring = restoring_wrench(R, self._weight_n, buoy, self._r_cb)
+        total = damp + restoring + self._external
+        am = self._zero6
+        if self._has_am_residual:
+            if self._prev_nu_r is not None:
+                nu_r_dot = (nu_r - self._prev_nu_r) / self._tick_s
+                am = added_mass_residual_wrench(self._am_residual, nu_r, nu_r_dot)
+            self._prev_nu_r = nu_r
+            total = total + am
+        # body wrench -> MuJoCo world (force at the CoM, torque), held for the tick
+        xf = self.data.xfrc_applied[self._body]
+        xf[:3] = _FLIP * (R @ total[:3])
+        xf[3:] = _FLIP * (R @ total[3:])
+        # collision detection only where contact can happen this tick
+        speed = math.sqrt(float(nu[:3] @ nu[:3])) + self._vehicle_radius_m * math.sqrt(
+            float(nu[3:] @ nu[3:])
+        )
+        if self._contacts_needed(_FLIP * p, speed):
+            self.model.opt.disableflags &= ~self._contact_bit
+        else:
+            self.model.opt.disableflags |= self._contact_bit
+        self._forces_t_s = t
+        self._last_raw = (nu, damp, restoring, self._external, self._pert_force_body, am)
+
+    def _kinematics_for_render(self) -> None:
+        # positions only: keeps the solver warm start (and so the trajectory) untouched
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
+    def _push(self, deliver_s: float, meas: Measurement) -> None:
+        self._pending.append((deliver_s, self._seq, meas))
+        self._seq += 1
+
+    def _on_tick(self) -> None:
+        """Sensors, contacts and camera at a tick boundary (the physics state of now)."""
+        t = self.clock_s()
+        if self._sensors is not None:
+            from .sensors import Truth
+
+            p, R, nu = self._pose_twist()
+            truth = Truth(
+                position_ned=p, rpy=matrix_to_rpy(R), body_twist=BodyTwist.from_array(nu), stamp_s=t
+            )
+            for meas in self._sensors.poll(t, truth):
+                self._push(float(meas.stamp_s), meas)
+        if self._contacts is not None and hasattr(self._contacts, "update"):
+            self._contacts.update(self.data, t)
+        if self.camera_enabled and t + 1e-9 >= self._next_frame_s:
+            self._kinematics_for_render()
+            frame = self._make_renderer().render(self.data, t)
+            self._push(t + self.cfg.vehicle.camera.latency_s, frame)
+            period = 1.0 / self.cfg.vehicle.camera.rate_hz
+            while self._next_frame_s <= t + 1e-9:
+                self._next_frame_s += period
+
+    def _deliver(self, now_s: float) -> list[Measurement]:
+        due = [x for x in self._pending if x[0] <= now_s + 1e-9]
+        if not due:
+            return []
+        self._pending = [x for x in self._pending if x[0] > now_s + 1e-9]
+        due.sort(key=lambda x: (x[0], x[1]))
+        return [x[2] for x in due]
+
+
+__all__ = ["Simulator", "WrenchBreakdown"]
