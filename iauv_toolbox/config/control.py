@@ -1,11 +1,246 @@
-"""Control configuration (paper §5): back end choice, PID cascade, MPC, guidance, allocation."""
+"""Control configuration (paper §5): back end choice, PID cascade, feed-forward, guidance, allocation.
+
+Units of the PID gains are physical, not normalised: the pose loop maps an error in metres
+(radians for yaw) to a desired body velocity in m/s (rad/s), so its ``kp`` is in 1/s; the
+velocity loop maps a velocity error in m/s (rad/s) to a force in N (moment in N m), so its
+``kp`` is in N s/m (N m s/rad). ``integral_limit`` is in the loop's output unit.
+
+The default gains were tuned on the linearised per-axis plant of the configured vehicle
+(``iauv_toolbox.control.tuning``, notebook ``notebooks/pid_tuning.ipynb``) and checked in
+closed loop in MuJoCo (``tests/control/test_cascade_closed_loop.py``).
+"""
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
 
 from .base import StrictModel
 from .mpc import MpcConfig
+
+#: the four controlled degrees of freedom, in the order of every 4-vector of the control layer
+ControlledAxis = Literal["surge", "sway", "heave", "yaw"]
+#: body wrench axes (Fossen's X, Y, Z, K, M, N)
+WrenchAxis = Literal["x", "y", "z", "k", "m", "n"]
+
+
+class PidGains(StrictModel):
+    """Gains of one axis of a PID (eq. 16): ``kp * (e + 1/ti * int(e) + td * de/dt)``."""
+
+    kp: float = Field(ge=0)
+    """Proportional gain [loop output unit per error unit, see the module docstring]."""
+    ti_s: float = Field(0.0, ge=0)
+    """Integral time [s]; 0 disables the integral term."""
+    td_s: float = Field(0.0, ge=0)
+    """Derivative time [s] (the derivative acts on the measurement, not the error)."""
+    integral_limit: float = Field(0.0, ge=0)
+    """Bound on the magnitude of the integral term [loop output unit]."""
+    tracking_time_s: float | None = Field(None, gt=0)
+    """Back-calculation anti-windup tracking time [s]; null = ``ti_s``."""
+
+
+class AxisGains(StrictModel):
+    """PID gains of the four controlled axes."""
+
+    surge: PidGains
+    """Surge (body x; in the pose loop: x in the yaw frame)."""
+    sway: PidGains
+    """Sway (body y; in the pose loop: y in the yaw frame)."""
+    heave: PidGains
+    """Heave (body z; in the pose loop: depth)."""
+    yaw: PidGains
+    """Yaw (in the pose loop: wrapped heading error; in the velocity loop: yaw rate)."""
+
+
+def _pose_gains() -> AxisGains:
+    # Tuned on the linearised plant (iauv_toolbox.control.tuning): outer-loop crossover
+    # ~1 rad/s with >= 70 deg phase margin, a decade below the inner loop's.
+    return AxisGains(
+        surge=PidGains(kp=1.0),
+        sway=PidGains(kp=1.0),
+        heave=PidGains(kp=1.0),
+        yaw=PidGains(kp=1.5),
+    )
+
+
+def _velocity_gains() -> AxisGains:
+    # Inner loop on G = 1 / ((m + m_a) s (0.2 s + 1)) at rest (the feed-forward carries the
+    # damping): kp 500 N s/m -> crossover ~3 rad/s, 45 deg phase margin, 20 dB gain margin;
+    # a 20 N sway step gives ~3 cm peak error (linear model). Yaw: 200 N m s/rad, 84 deg, 16 dB.
+    return AxisGains(
+        surge=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
+        sway=PidGains(kp=500.0, ti_s=2.0, integral_limit=80.0),
+        heave=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
+        yaw=PidGains(kp=200.0, ti_s=0.5, integral_limit=25.0),
+    )
+
+
+class PidLoopConfig(StrictModel):
+    """One loop of the cascade: gains per axis and the derivative filter."""
+
+    gains: AxisGains
+    """Per-axis gains."""
+    derivative_filter_s: float = Field(0.1, ge=0)
+    """Time constant of the first-order filter on a finite-differenced measurement rate [s]
+    (unused where the measured rate is available, as for the pose loop)."""
+
+
+def _merge(defaults: dict[str, Any], data: Any) -> Any:
+    """``data`` deep-merged onto ``defaults`` (so a partial YAML keeps the other defaults)."""
+    if not isinstance(data, dict):
+        return data
+    out = dict(defaults)
+    for k, v in data.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+class PoseLoopConfig(PidLoopConfig):
+    """Pose PID: error in m (rad for yaw) -> desired velocity in m/s (rad/s); kp in 1/s.
+    Keys left out keep these defaults (per axis and per gain)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _defaults(cls, data: Any) -> Any:
+        return _merge(PidLoopConfig(gains=_pose_gains()).model_dump(), data)
+
+
+class VelocityLoopConfig(PidLoopConfig):
+    """Velocity PID: error in m/s (rad/s) -> force in N (moment in N m); kp in N s/m
+    (N m s/rad). Keys left out keep these defaults (per axis and per gain)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _defaults(cls, data: Any) -> Any:
+        return _merge(PidLoopConfig(gains=_velocity_gains()).model_dump(), data)
+
+
+class FeedForwardCoefficients(StrictModel):
+    """``sign(v) * (a + b * abs(v) + c * v**2)`` of one axis."""
+
+    a: float = 0.0
+    """Constant term [N or N m]."""
+    b: float = 0.0
+    """Linear term [N s/m or N m s/rad]."""
+    c: float = 0.0
+    """Quadratic term [N s^2/m^2 or N m s^2/rad^2]."""
+
+
+class FeedForwardTable(StrictModel):
+    """Explicit feed-forward coefficients per axis. The defaults are those of a public port of
+    the Girona 500 controller (a different vehicle model than the configured damping)."""
+
+    surge: FeedForwardCoefficients = FeedForwardCoefficients(b=40.0, c=163.0)
+    """Surge [N]."""
+    sway: FeedForwardCoefficients = FeedForwardCoefficients(b=40.0, c=600.0)
+    """Sway [N]."""
+    heave: FeedForwardCoefficients = FeedForwardCoefficients(b=40.0, c=600.0)
+    """Heave [N]."""
+    yaw: FeedForwardCoefficients = FeedForwardCoefficients(b=10.0, c=80.0)
+    """Yaw [N m]."""
+
+
+class FeedForwardConfig(StrictModel):
+    """Open-loop model feed-forward ``Model(nu')`` of eq. 18.
+
+    Per axis ``sign(v) * (A + B * abs(v) + C * v**2)``. With ``source: damping`` the
+    coefficients are the configured vehicle damping (A = 0, B = linear, C = quadratic of
+    ``vehicle.damping_linear`` / ``damping_quadratic``), i.e. the same model the simulator
+    integrates; with ``source: explicit`` they are ``coefficients``.
+    """
+
+    enabled: bool = True
+    """Add the feed-forward to the velocity PID output."""
+    source: Literal["damping", "explicit"] = "damping"
+    """``damping``: A = 0, B = vehicle.damping_linear, C = vehicle.damping_quadratic (the model
+    the simulator integrates); ``explicit``: the ``coefficients`` below."""
+    coefficients: FeedForwardTable = FeedForwardTable()
+    """Coefficients used only with ``source: explicit``."""
+    scale: float = Field(1.0, ge=0, le=2.0)
+    """Factor on the whole feed-forward [-] (1 = trust the model)."""
+    compensate_net_buoyancy: bool = True
+    """Add the force that cancels ``vehicle.net_buoyancy_n`` (rotated into the body frame)."""
+
+
+class LimitsConfig(StrictModel):
+    """How velocity and wrench limits are combined."""
+
+    precedence: Literal["vehicle", "guidance"] = "vehicle"
+    """Which limit wins when guidance asks for more than ``vehicle.velocity_limits`` (e.g. LOS
+    max_surge 0.6 m/s against a 0.5 m/s surge limit): ``vehicle`` clips the request to the
+    vehicle limit; ``guidance`` lets the LOS max_surge through (the velocity loop then accepts
+    surge up to that value)."""
+    achievable_velocity_fraction: float = Field(0.9, gt=0, le=1.0)
+    """Desired velocities are also bounded by this fraction of the steady velocity the max
+    wrench can hold against the configured damping (e.g. yaw rate: 46 N m holds about
+    0.26 rad/s, below the 0.3 rad/s limit), so the velocity loop keeps authority to regulate [-]."""
+    wrench_fraction: float = Field(1.0, gt=0, le=1.0)
+    """The velocity loop's output is bounded by this fraction of the max wrench per axis that
+    the allocation can produce from the thruster configuration [-]."""
+
+
+class LosConfig(StrictModel):
+    """Line-of-sight pure pursuit (eq. 19-20)."""
+
+    angle_error_rad: float = Field(0.3, gt=0, lt=3.15)
+    """Heading error above which surge is zero (eq. 20) [rad] (paper: 0.3)."""
+    approach_factor_m: float = Field(4.0, gt=0)
+    """Distance below which surge ramps down linearly (eq. 20) [m] (paper: 4)."""
+    max_surge_m_s: float = Field(0.6, gt=0)
+    """Surge far from the waypoint and on course (eq. 20) [m/s] (paper: 0.6)."""
+    arrival_radius_m: float = Field(0.5, gt=0)
+    """LOS has arrived when the horizontal distance is below this [m] (and depth within
+    ``guidance.arrival.down_m``); LOS leaves a larger final error than holonomic mode (§5)."""
+
+
+class ArrivalConfig(StrictModel):
+    """Holonomic arrival tolerances, per axis (absolute errors in NED and yaw)."""
+
+    north_m: float = Field(0.05, gt=0)
+    """North error [m]."""
+    east_m: float = Field(0.05, gt=0)
+    """East error [m]."""
+    down_m: float = Field(0.05, gt=0)
+    """Depth error [m]."""
+    yaw_deg: float = Field(2.0, gt=0)
+    """Heading error [deg]."""
+    max_speed_m_s: float = Field(0.05, gt=0)
+    """Arrived only when the translational speed is below this as well [m/s]."""
+
+
+class GuidanceConfig(StrictModel):
+    """Motion modes (§5): holonomic waypoints and LOS pure pursuit."""
+
+    los: LosConfig = LosConfig()
+    """LOS pure pursuit."""
+    arrival: ArrivalConfig = ArrivalConfig()
+    """Arrival tolerances."""
+
+
+class AllocationConfig(StrictModel):
+    """Thruster allocation (pseudo-inverse of the thruster allocation matrix)."""
+
+    allocated_axes: tuple[WrenchAxis, ...] = ("x", "y", "z", "m", "n")
+    """Wrench rows the pseudo-inverse solves for. M (pitch) is included with a zero request
+    so the heave pair cancels the surge thrusters' pitch moment; K (roll) is unactuated."""
+    priority: tuple[WrenchAxis, ...] = ("n", "x", "y", "z")
+    """When a thruster would saturate, axes are added in this order, each scaled down as far
+    as needed (direction kept) so the thrusters stay within their limits; axes allocated but
+    not listed follow in x, y, z, k, m, n order."""
+
+    @model_validator(mode="after")
+    def _check(self) -> AllocationConfig:
+        for name, axes in (("allocated_axes", self.allocated_axes), ("priority", self.priority)):
+            if len(set(axes)) != len(axes):
+                raise ValueError(f"control.allocation.{name}: duplicate axes in {list(axes)}")
+        missing = [a for a in self.priority if a not in self.allocated_axes]
+        if missing:
+            raise ValueError(
+                f"control.allocation.priority: {missing} not in allocated_axes "
+                f"{list(self.allocated_axes)}"
+            )
+        return self
 
 
 class ControlConfig(StrictModel):
@@ -13,5 +248,21 @@ class ControlConfig(StrictModel):
 
     backend: Literal["pid", "mpc"] = "pid"
     """Controller back end: the paper's PID cascade or the CasADi MPC."""
+    rate_hz: float = Field(20.0, gt=0, le=1000)
+    """Rate at which the control loop calls the controller and commands the thrusters [Hz]."""
+    max_dt_s: float = Field(0.2, gt=0)
+    """A time step longer than this (or negative) resets integrators and derivative memory [s]."""
+    pose: PoseLoopConfig = PoseLoopConfig()
+    """Pose PID (eq. 16-17): pose error in the yaw frame -> desired body velocity."""
+    velocity: VelocityLoopConfig = VelocityLoopConfig()
+    """Velocity PID (eq. 18): velocity error -> body wrench (plus the feed-forward)."""
+    feedforward: FeedForwardConfig = FeedForwardConfig()
+    """Open-loop model feed-forward of the velocity loop."""
+    limits: LimitsConfig = LimitsConfig()
+    """Velocity and wrench limits."""
+    guidance: GuidanceConfig = GuidanceConfig()
+    """Motion modes and arrival tolerances."""
+    allocation: AllocationConfig = AllocationConfig()
+    """Thruster allocation."""
     mpc: MpcConfig = MpcConfig()
     """The MPC back end."""

@@ -1,0 +1,306 @@
+"""The paper's PID cascade (§5, eq. 16-18) as the ``pid`` back end of the Controller contract.
+
+    waypoint --pose PID (eq. 16-17)--> nu' --velocity PID + Model(nu') (eq. 18)--> tau'
+
+Four degrees of freedom are controlled (surge, sway, heave, yaw); roll and pitch are passive,
+so K and M of the produced wrench are zero. Requests:
+
+* :class:`WaypointRequest`: full cascade (holonomic motion mode).
+* :class:`VelocityRequest`: the velocity loop on the requested body velocity; heave and/or yaw
+  rate are replaced by the pose loop's output when ``hold_depth_m`` / ``hold_yaw_rad`` are given
+  (LOS sends surge with a desired depth and yaw).
+* :class:`ForceRequest`: X (and Y) open loop, straight to the allocator; depth and yaw held
+  through the cascade (the final push of §6).
+
+Limits: desired velocities are bounded by ``vehicle.velocity_limits`` (or LOS's max_surge when
+``control.limits.precedence == "guidance"``) and by the speed the max wrench can hold against
+the configured damping; the wrench is bounded by the max wrench per axis the allocation can
+produce from the thruster configuration. Axes that a request does not control are reset each
+step, so they start clean (no stale integral) when a later request uses them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..config.control import AxisGains, PidLoopConfig
+from ..config.root import Config
+from ..geometry.rotations import rpy_to_matrix, wrap_angle
+from ..interfaces.controller import ForceRequest, Request, VelocityRequest, WaypointRequest
+from ..types import BodyWrench, VehicleState
+from .allocation import Allocator
+from .feedforward import AXES_6DOF, FeedForward
+from .pid import Pid, PidParameters
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+AXIS_NAMES = ("surge", "sway", "heave", "yaw")
+
+
+def rotation_2d(yaw_rad: float) -> FloatArray:
+    """2-D rotation R(psi) of eq. (17) (yaw frame -> world, horizontal)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def pose_error(
+    north_m: float,
+    east_m: float,
+    down_m: float,
+    yaw_rad: float,
+    waypoint: WaypointRequest,
+) -> FloatArray:
+    """(4,) pose error of eq. (17): [e_x, e_y] = R(psi)^T (p' - p) in the yaw frame, e_z, wrapped e_psi."""
+    exy = rotation_2d(yaw_rad).T @ np.array([waypoint.north_m - north_m, waypoint.east_m - east_m])
+    return np.array(
+        [
+            exy[0],
+            exy[1],
+            waypoint.down_m - down_m,
+            float(wrap_angle(waypoint.yaw_rad - yaw_rad)),
+        ]
+    )
+
+
+def euler_yaw_rate(roll: float, pitch: float, q: float, r: float) -> float:
+    """psi_dot = (q sin(phi) + r cos(phi)) / cos(theta) [rad/s]."""
+    return (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)
+
+
+def _loop_params(
+    loop: PidLoopConfig,
+    out_min: FloatArray,
+    out_max: FloatArray,
+    wrap: tuple[bool, ...],
+    max_dt_s: float,
+) -> PidParameters:
+    g: AxisGains = loop.gains
+    axes = (g.surge, g.sway, g.heave, g.yaw)
+    return PidParameters.create(
+        kp=[a.kp for a in axes],
+        ti_s=[a.ti_s for a in axes],
+        td_s=[a.td_s for a in axes],
+        integral_limit=[a.integral_limit for a in axes],
+        tracking_time_s=[a.tracking_time_s or 0.0 for a in axes],
+        out_min=out_min,
+        out_max=out_max,
+        wrap=wrap,
+        derivative_filter_s=loop.derivative_filter_s,
+        max_dt_s=max_dt_s,
+    )
+
+
+def velocity_limits(
+    cfg: Config, feedforward: FeedForward, wrench_lo: FloatArray, wrench_hi: FloatArray
+) -> FloatArray:
+    """(4,) bounds on desired |u|, |v|, |w| [m/s], |r| [rad/s] for the cascade.
+
+    The vehicle's limits (surge raised to LOS's max_surge when guidance takes precedence),
+    and at most ``achievable_velocity_fraction`` of the speed the max wrench holds against the
+    damping model.
+    """
+    vl = cfg.vehicle.velocity_limits
+    lim = np.array([vl.surge_m_s, vl.sway_m_s, vl.heave_m_s, vl.yaw_rate_rad_s])
+    if cfg.control.limits.precedence == "guidance":
+        lim[0] = max(lim[0], cfg.control.guidance.los.max_surge_m_s)
+    authority = np.minimum(np.abs(wrench_lo), np.abs(wrench_hi))
+    achievable = feedforward.steady_velocity(authority)
+    return np.minimum(lim, cfg.control.limits.achievable_velocity_fraction * achievable)
+
+
+@dataclass(frozen=True)
+class CascadeStep:
+    """Intermediates of one cascade step (all (4,) arrays in surge, sway, heave, yaw order)."""
+
+    mode: str
+    """"waypoint", "velocity" or "force"."""
+    pose_active: BoolArray
+    pose_error: FloatArray
+    """Pose error (eq. 17) of the active pose axes [m, m, m, rad] (0 elsewhere)."""
+    desired_velocity: FloatArray
+    """nu' [m/s, m/s, m/s, rad/s]."""
+    velocity_error: FloatArray
+    feedforward: FloatArray
+    """Model(nu') [N, N, N, N m]."""
+    wrench: FloatArray
+    """(6,) output [X Y Z K M N]."""
+
+
+class PidCascadeController:
+    """Pose PID -> velocity PID + feed-forward (paper §5); implements ``Controller`` as ``"pid"``.
+
+    Parameters
+    ----------
+    cfg : Config
+        ``cfg.control`` (gains, feed-forward, limits, allocation) and ``cfg.vehicle``
+        (damping, velocity limits, thrusters).
+    allocator : Allocator, optional
+        Shared allocator whose max wrench bounds the output; built from ``cfg`` if omitted.
+
+    Attributes
+    ----------
+    pose_pid, velocity_pid : Pid
+        The two loops (inspect ``.terms``, retune with ``.set_parameters``).
+    velocity_limit : (4,) bounds on the desired velocity
+    wrench_min, wrench_max : (4,) bounds on the output [X Y Z N]
+    last : CascadeStep or None
+    rejected_inputs : int
+        Requests or states refused as non-finite (the controller state is left untouched).
+    """
+
+    name = "pid"
+
+    def __init__(self, cfg: Config, allocator: Allocator | None = None) -> None:
+        c = cfg.control
+        self.cfg = cfg
+        self.allocator = allocator or Allocator(cfg.vehicle, c.allocation)
+        lo6, hi6 = self.allocator.max_wrench()
+        frac = c.limits.wrench_fraction
+        self.wrench_min = frac * lo6[AXES_6DOF]
+        self.wrench_max = frac * hi6[AXES_6DOF]
+        self.feedforward = FeedForward(cfg.vehicle, c.feedforward)
+        self.velocity_limit = velocity_limits(
+            cfg, self.feedforward, self.wrench_min, self.wrench_max
+        )
+        self.pose_pid = Pid(
+            _loop_params(
+                c.pose,
+                -self.velocity_limit,
+                self.velocity_limit,
+                (False, False, False, True),
+                c.max_dt_s,
+            )
+        )
+        self.velocity_pid = Pid(
+            _loop_params(
+                c.velocity,
+                self.wrench_min,
+                self.wrench_max,
+                (False, False, False, False),
+                c.max_dt_s,
+            )
+        )
+        self.last: CascadeStep | None = None
+        self.rejected_inputs = 0
+
+    def reset(self) -> None:
+        """Forget both loops' integrals and derivative memory."""
+        self.pose_pid.reset()
+        self.velocity_pid.reset()
+        self.last = None
+
+    # ------------------------------------------------------------------ helpers
+    def _check(self, state: VehicleState, request: Request) -> None:
+        p, t = state.pose, state.twist
+        vals = [state.stamp_s, *p.position, *p.rpy, *t.as_array()]
+        if not np.all(np.isfinite(vals)):
+            self.rejected_inputs += 1
+            raise ValueError(f"controller: state must be finite, is {state}")
+        if not isinstance(request, WaypointRequest | VelocityRequest | ForceRequest):
+            self.rejected_inputs += 1
+            raise TypeError(f"controller: unknown request type {type(request).__name__}")
+        rvals = [v for v in vars(request).values() if v is not None]
+        if not np.all(np.isfinite(np.asarray(rvals, dtype=np.float64))):
+            self.rejected_inputs += 1
+            raise ValueError(f"controller: request must be finite, is {request}")
+
+    def _pose_loop(
+        self, state: VehicleState, target: WaypointRequest, active: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Desired velocity (4,) of the pose PID and the pose error (eq. 16-17)."""
+        p, t = state.pose, state.twist
+        R2t = rotation_2d(p.yaw_rad).T
+        R = rpy_to_matrix(p.roll_rad, p.pitch_rad, p.yaw_rad)
+        ned_vel = R @ np.array([t.u_m_s, t.v_m_s, t.w_m_s])
+        # eq. (17): errors in the yaw frame, as setpoint R^T p' minus feedback R^T p
+        sp_xy = R2t @ np.array([target.north_m, target.east_m])
+        fb_xy = R2t @ np.array([p.north_m, p.east_m])
+        setpoint = np.array([sp_xy[0], sp_xy[1], target.down_m, target.yaw_rad])
+        feedback = np.array([fb_xy[0], fb_xy[1], p.down_m, p.yaw_rad])
+        # derivative on the measurement: its rate in the yaw frame
+        rate_xy = R2t @ ned_vel[:2]
+        rate = np.array(
+            [
+                rate_xy[0],
+                rate_xy[1],
+                ned_vel[2],
+                euler_yaw_rate(p.roll_rad, p.pitch_rad, t.q_rad_s, t.r_rad_s),
+            ]
+        )
+        nu_d = self.pose_pid.compute(state.stamp_s, setpoint, feedback, feedback_rate=rate)
+        self.pose_pid.reset(~active)
+        err = self.pose_pid.terms.error if self.pose_pid.terms is not None else np.zeros(4)
+        return np.where(active, nu_d, 0.0), np.where(active, err, 0.0)
+
+    # ------------------------------------------------------------------ contract
+    def step(self, state: VehicleState, request: Request) -> BodyWrench:
+        """Body wrench for ``request`` at ``state.stamp_s`` (K and M are zero).
+
+        Raises
+        ------
+        ValueError, TypeError
+            Non-finite state or request, unknown request type (counted in ``rejected_inputs``).
+        """
+        self._check(state, request)
+        p, t = state.pose, state.twist
+        lim = self.velocity_limit
+        vel_active = np.ones(4, dtype=bool)
+        open_loop = np.zeros(4)
+
+        if isinstance(request, WaypointRequest):
+            mode = "waypoint"
+            pose_active = np.ones(4, dtype=bool)
+            target = request
+            nu_req = np.zeros(4)
+        elif isinstance(request, VelocityRequest):
+            mode = "velocity"
+            pose_active = np.array(
+                [False, False, request.hold_depth_m is not None, request.hold_yaw_rad is not None]
+            )
+            target = WaypointRequest(
+                p.north_m,
+                p.east_m,
+                p.down_m if request.hold_depth_m is None else request.hold_depth_m,
+                p.yaw_rad if request.hold_yaw_rad is None else request.hold_yaw_rad,
+            )
+            nu_req = np.clip(
+                [request.u_m_s, request.v_m_s, request.w_m_s, request.r_rad_s], -lim, lim
+            )
+        else:
+            mode = "force"
+            pose_active = np.array([False, False, True, True])
+            vel_active = np.array([False, False, True, True])
+            target = WaypointRequest(
+                p.north_m, p.east_m, request.hold_depth_m, request.hold_yaw_rad
+            )
+            nu_req = np.zeros(4)
+            open_loop = np.array([request.x_n, request.y_n, 0.0, 0.0])
+
+        nu_pose, e_pose = self._pose_loop(state, target, pose_active)
+        nu_d = np.where(pose_active, nu_pose, nu_req)
+        nu_d = np.where(vel_active, nu_d, 0.0)
+
+        R = rpy_to_matrix(p.roll_rad, p.pitch_rad, p.yaw_rad)
+        ff = np.where(vel_active, self.feedforward(nu_d, R), 0.0)
+        nu = np.array([t.u_m_s, t.v_m_s, t.w_m_s, t.r_rad_s])
+        # eq. (18): tau' = PID(nu, nu') + Model(nu'), bounded by the max wrench
+        tau4 = self.velocity_pid.compute(state.stamp_s, nu_d, nu, feedforward=ff)
+        self.velocity_pid.reset(~vel_active)
+        tau4 = np.where(vel_active, tau4, np.clip(open_loop, self.wrench_min, self.wrench_max))
+        tau = np.zeros(6)
+        tau[AXES_6DOF] = tau4
+        self.last = CascadeStep(
+            mode=mode,
+            pose_active=pose_active,
+            pose_error=e_pose,
+            desired_velocity=nu_d,
+            velocity_error=np.where(vel_active, nu_d - nu, 0.0),
+            feedforward=ff,
+            wrench=tau,
+        )
+        return BodyWrench.from_array(tau)

@@ -1,0 +1,358 @@
+"""Multi-axis PID (paper eq. 16) with derivative on the measurement and back-calculation anti-windup.
+
+The math is a pure function, :func:`pid_update`, over a :class:`PidState`; :class:`Pid` is the
+thin stateful shell with the three calls of the Girona control software: ``reset()``,
+``compute(time_s, setpoint, feedback)`` and ``set_parameters(...)``. All axes are computed
+at once (1-D arrays, one element per axis), so a 4-DoF loop is one call.
+
+Per axis, with ``e = setpoint - feedback`` (wrapped to [-pi, pi) on angular axes)::
+
+    P = kp * e
+    D = -kp * td * d(feedback)/dt                 # derivative on the measurement
+    v = P + I + D + feedforward
+    u = clip(v, out_min, out_max)
+    I <- clip(I + dt * (kp / ti * e + (u - v) / tt), -integral_limit, integral_limit)
+
+The last line is the integral of eq. 16 with back-calculation anti-windup (tracking time
+``tt``, by default ``ti``). The integral term ``I`` is kept in output units. A time step longer
+than ``max_dt_s`` or going backwards resets the integral and the derivative memory (a stalled
+loop must not act on stale state).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..geometry.rotations import wrap_angle
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def _vec(values: ArrayLike, n: int, name: str) -> FloatArray:
+    a = np.array(values, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), has {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, is {a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True)
+class PidParameters:
+    """Gains and limits of an ``n``-axis PID (arrays of shape (n,)).
+
+    Attributes
+    ----------
+    kp : (n,) proportional gain [output unit / error unit]
+    ti_s : (n,) integral time [s]; 0 disables the integral
+    td_s : (n,) derivative time [s]
+    integral_limit : (n,) bound on abs(integral term) [output unit]
+    tracking_time_s : (n,) anti-windup tracking time [s]; 0 = use ``ti_s``
+    out_min, out_max : (n,) output bounds [output unit] (may be +-inf)
+    wrap : (n,) bool, the axis is an angle (error and measurement differences wrapped)
+    derivative_filter_s : first-order filter time constant on finite-differenced rates [s]
+    max_dt_s : a longer (or negative) time step resets the state [s]
+    """
+
+    kp: FloatArray
+    ti_s: FloatArray
+    td_s: FloatArray
+    integral_limit: FloatArray
+    tracking_time_s: FloatArray
+    out_min: FloatArray
+    out_max: FloatArray
+    wrap: BoolArray
+    derivative_filter_s: float = 0.0
+    max_dt_s: float = 0.2
+
+    @property
+    def n(self) -> int:
+        """Number of axes."""
+        return int(self.kp.shape[0])
+
+    @staticmethod
+    def create(
+        kp: ArrayLike,
+        ti_s: ArrayLike = 0.0,
+        td_s: ArrayLike = 0.0,
+        integral_limit: ArrayLike = 0.0,
+        tracking_time_s: ArrayLike = 0.0,
+        out_min: ArrayLike = -np.inf,
+        out_max: ArrayLike = np.inf,
+        wrap: ArrayLike = False,
+        derivative_filter_s: float = 0.0,
+        max_dt_s: float = 0.2,
+    ) -> PidParameters:
+        """Validated parameters; scalars are broadcast to the number of axes of ``kp``."""
+        kp_a = np.atleast_1d(np.asarray(kp, dtype=np.float64))
+        if kp_a.ndim != 1:
+            raise ValueError(f"kp must be 1-D, has shape {kp_a.shape}")
+        n = kp_a.shape[0]
+        kp_a = _vec(kp_a, n, "kp")
+        p = PidParameters(
+            kp=kp_a,
+            ti_s=_vec(ti_s, n, "ti_s"),
+            td_s=_vec(td_s, n, "td_s"),
+            integral_limit=_vec(integral_limit, n, "integral_limit"),
+            tracking_time_s=_vec(tracking_time_s, n, "tracking_time_s"),
+            out_min=_bounds(out_min, n, "out_min"),
+            out_max=_bounds(out_max, n, "out_max"),
+            wrap=np.broadcast_to(np.asarray(wrap, dtype=bool), (n,)).copy(),
+            derivative_filter_s=float(derivative_filter_s),
+            max_dt_s=float(max_dt_s),
+        )
+        for name in ("kp", "ti_s", "td_s", "integral_limit", "tracking_time_s"):
+            if np.any(getattr(p, name) < 0):
+                raise ValueError(f"{name} must be >= 0, is {getattr(p, name).tolist()}")
+        if np.any(p.out_min > p.out_max):
+            raise ValueError(
+                f"out_min must not exceed out_max: {p.out_min.tolist()} > {p.out_max.tolist()}"
+            )
+        if p.derivative_filter_s < 0 or not p.max_dt_s > 0:
+            raise ValueError("derivative_filter_s must be >= 0 and max_dt_s > 0")
+        return p
+
+
+def _bounds(values: ArrayLike, n: int, name: str) -> FloatArray:
+    a = np.array(values, dtype=np.float64)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,) or np.any(np.isnan(a)):
+        raise ValueError(f"{name} must have shape ({n},) and no NaN, is {a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True)
+class PidState:
+    """Memory of a PID between calls (arrays of shape (n,))."""
+
+    integral: FloatArray
+    """Integral term [output unit]."""
+    last_feedback: FloatArray
+    """Measurement at the last call (for finite-differenced rates)."""
+    rate: FloatArray
+    """Filtered measurement rate [feedback unit / s]."""
+    has_last: BoolArray
+    """Axes with a valid ``last_feedback``."""
+    last_time_s: float | None = None
+    """Time of the last call [s]; None after a reset."""
+
+    @staticmethod
+    def zero(n: int) -> PidState:
+        """A freshly reset state."""
+        return PidState(
+            integral=np.zeros(n),
+            last_feedback=np.zeros(n),
+            rate=np.zeros(n),
+            has_last=np.zeros(n, dtype=bool),
+        )
+
+
+@dataclass(frozen=True)
+class PidTerms:
+    """The intermediates of one PID evaluation, for inspection and logging."""
+
+    dt_s: float
+    error: FloatArray = field(repr=False)
+    p: FloatArray = field(repr=False)
+    i: FloatArray = field(repr=False)
+    d: FloatArray = field(repr=False)
+    feedforward: FloatArray = field(repr=False)
+    unsaturated: FloatArray = field(repr=False)
+    output: FloatArray = field(repr=False)
+    saturated: BoolArray = field(repr=False)
+    reset: bool = False
+    """The state was reset before this evaluation (first call or a time-step jump)."""
+
+
+def pid_update(
+    params: PidParameters,
+    state: PidState,
+    time_s: float,
+    setpoint: FloatArray,
+    feedback: FloatArray,
+    feedback_rate: FloatArray | None = None,
+    feedforward: FloatArray | None = None,
+) -> tuple[FloatArray, PidState, PidTerms]:
+    """One PID evaluation (eq. 16), pure: returns (output, new state, terms).
+
+    Parameters
+    ----------
+    params : PidParameters
+    state : PidState
+        Memory from the previous call (``PidState.zero(n)`` to start).
+    time_s : float
+        Time of this evaluation [s] (from the measurement stamp, never the wall clock).
+    setpoint, feedback : (n,) arrays
+        Desired and measured value per axis.
+    feedback_rate : (n,) array, optional
+        Measured rate of ``feedback`` [unit/s] for the derivative term; when omitted it is
+        finite-differenced from successive ``feedback`` values and low-pass filtered.
+    feedforward : (n,) array, optional
+        Added before saturation, so anti-windup accounts for it [output unit].
+    """
+    n = params.n
+    ff = np.zeros(n) if feedforward is None else feedforward
+    reset = state.last_time_s is None
+    dt = 0.0 if state.last_time_s is None else time_s - state.last_time_s
+    if dt < 0.0 or dt > params.max_dt_s:
+        state, dt, reset = PidState.zero(n), 0.0, True
+
+    err = setpoint - feedback
+    err = np.where(params.wrap, wrap_angle(err), err)
+
+    if feedback_rate is not None:
+        rate = feedback_rate
+    elif dt > 0.0:
+        diff = feedback - state.last_feedback
+        diff = np.where(params.wrap, wrap_angle(diff), diff)
+        raw = np.where(state.has_last, diff / dt, 0.0)
+        alpha = dt / (params.derivative_filter_s + dt)
+        rate = np.where(state.has_last, state.rate + alpha * (raw - state.rate), 0.0)
+    else:
+        rate = state.rate
+
+    p = params.kp * err
+    d = -params.kp * params.td_s * rate
+    i = state.integral
+    v = p + i + d + ff
+    u = np.clip(v, params.out_min, params.out_max)
+
+    has_i = params.ti_s > 0.0
+    if dt > 0.0:
+        ki = np.where(has_i, params.kp / np.where(has_i, params.ti_s, 1.0), 0.0)
+        tt = np.where(params.tracking_time_s > 0.0, params.tracking_time_s, params.ti_s)
+        kt = np.where(has_i, 1.0 / np.where(tt > 0.0, tt, 1.0), 0.0)
+        # integral of eq. (16) with back-calculation: dI/dt = kp/ti e + (u - v)/tt
+        i_new = i + dt * (ki * err + kt * (u - v))
+        i_new = np.clip(i_new, -params.integral_limit, params.integral_limit)
+        i_new = np.where(has_i, i_new, 0.0)
+    else:
+        i_new = i
+
+    new_state = PidState(
+        integral=i_new,
+        last_feedback=feedback.copy(),
+        rate=rate.copy(),
+        has_last=np.ones(n, dtype=bool),
+        last_time_s=float(time_s),
+    )
+    terms = PidTerms(
+        dt_s=dt,
+        error=err,
+        p=p,
+        i=i,
+        d=d,
+        feedforward=ff,
+        unsaturated=v,
+        output=u,
+        saturated=v != u,
+        reset=reset,
+    )
+    return u, new_state, terms
+
+
+class Pid:
+    """Stateful ``n``-axis PID: ``reset()``, ``compute(time_s, setpoint, feedback)``, ``set_parameters(...)``.
+
+    Parameters
+    ----------
+    params : PidParameters
+        Gains and limits; ``Pid(PidParameters.create(kp=[...], ...))``.
+
+    Attributes
+    ----------
+    terms : PidTerms or None
+        Intermediates of the last ``compute`` (P, I, D, feed-forward, saturation).
+    dt_resets : int
+        How many times a time-step jump (or time going backwards) reset the state.
+    """
+
+    def __init__(self, params: PidParameters) -> None:
+        self.params = params
+        self.state = PidState.zero(params.n)
+        self.terms: PidTerms | None = None
+        self.dt_resets = 0
+
+    @property
+    def n(self) -> int:
+        """Number of axes."""
+        return self.params.n
+
+    def reset(self, axes: ArrayLike | None = None) -> None:
+        """Forget integral and derivative memory, of all axes or of the boolean mask ``axes``."""
+        if axes is None:
+            self.state = PidState.zero(self.n)
+            return
+        m = np.asarray(axes, dtype=bool)
+        if m.shape != (self.n,):
+            raise ValueError(f"axes mask must have shape ({self.n},), has {m.shape}")
+        s = self.state
+        self.state = replace(
+            s,
+            integral=np.where(m, 0.0, s.integral),
+            rate=np.where(m, 0.0, s.rate),
+            has_last=s.has_last & ~m,
+        )
+
+    def set_parameters(self, **changes: ArrayLike | float) -> None:
+        """Change gains or limits in place (same names as :meth:`PidParameters.create`); the
+        state is kept, the integral is re-clamped to the new limit."""
+        p = self.params
+        current = {
+            "kp": p.kp,
+            "ti_s": p.ti_s,
+            "td_s": p.td_s,
+            "integral_limit": p.integral_limit,
+            "tracking_time_s": p.tracking_time_s,
+            "out_min": p.out_min,
+            "out_max": p.out_max,
+            "wrap": p.wrap,
+            "derivative_filter_s": p.derivative_filter_s,
+            "max_dt_s": p.max_dt_s,
+        }
+        unknown = sorted(set(changes) - set(current))
+        if unknown:
+            raise TypeError(f"unknown PID parameter(s) {unknown}; known: {sorted(current)}")
+        current.update(changes)
+        kp = np.broadcast_to(np.asarray(current.pop("kp"), dtype=np.float64), (self.n,))
+        new = PidParameters.create(kp, **current)  # type: ignore[arg-type]
+        self.params = new
+        self.state = replace(
+            self.state,
+            integral=np.clip(self.state.integral, -new.integral_limit, new.integral_limit),
+        )
+
+    def compute(
+        self,
+        time_s: float,
+        setpoint: ArrayLike,
+        feedback: ArrayLike,
+        feedback_rate: ArrayLike | None = None,
+        feedforward: ArrayLike | None = None,
+    ) -> FloatArray:
+        """Output (n,) for ``setpoint`` and ``feedback`` at ``time_s`` (see :func:`pid_update`).
+
+        Raises
+        ------
+        ValueError
+            Wrong shape or non-finite input (the state is left unchanged).
+        """
+        n = self.n
+        if not np.isfinite(time_s):
+            raise ValueError(f"time_s must be finite, is {time_s}")
+        sp = _vec(setpoint, n, "setpoint")
+        fb = _vec(feedback, n, "feedback")
+        fr = None if feedback_rate is None else _vec(feedback_rate, n, "feedback_rate")
+        ff = None if feedforward is None else _vec(feedforward, n, "feedforward")
+        had_time = self.state.last_time_s is not None
+        u, self.state, self.terms = pid_update(self.params, self.state, time_s, sp, fb, fr, ff)
+        if had_time and self.terms.reset:
+            self.dt_resets += 1
+        return u
