@@ -1,9 +1,109 @@
-"""MPC back-end configuration (CasADi)."""
+"""MPC back-end configuration (CasADi).
+
+The MPC predicts the 4-DoF (surge, sway, heave, yaw) model of ``vehicle`` over a horizon of
+``horizon_steps`` steps of ``step_s`` and optimises the thruster forces directly (bounded per
+thruster by the vehicle configuration). Weights multiply squared errors, so each carries
+the inverse square of its quantity's unit.
+"""
 
 from __future__ import annotations
 
-from .base import StrictModel
+from typing import Literal
+
+from pydantic import Field, field_validator
+
+from .base import StrictModel, nonnegative_each, positive_each
+
+#: Four floats, one per controlled degree of freedom: surge/north, sway/east, heave/down, yaw.
+Vec4 = tuple[float, float, float, float]
+
+MpcSolver = Literal["sqp_qrqp", "ipopt"]
+
+
+class MpcDisturbanceObserverConfig(StrictModel):
+    """Estimate of a constant body-frame disturbance [X, Y, Z, N] from the prediction residual.
+
+    Each control step the observer predicts the body velocity from the last one with the
+    model, the (lagged) thruster forces and the current estimate; the residual times the
+    inertia over the step is the disturbance the model missed. The estimate follows it with a
+    first-order filter of the given time constant, so a steady current or push leaves no
+    steady-state error.
+    """
+
+    enabled: bool = True
+    """Estimate the disturbance; when off the MPC assumes none (and keeps a steady error)."""
+    time_constant_s: Vec4 = (1.0, 1.0, 1.0, 1.0)
+    """Filter time constant per DoF [s] (surge, sway, heave, yaw); longer = less noise."""
+    limit: Vec4 = (150.0, 150.0, 150.0, 40.0)
+    """Clamp on the estimate's magnitude per DoF [N, N, N, N m]."""
+    max_dt_s: float = Field(0.5, gt=0)
+    """A control interval longer than this skips the update (a pause, not a disturbance) [s]."""
+
+    _pos = field_validator("time_constant_s", "limit")(positive_each)
 
 
 class MpcConfig(StrictModel):
     """CasADi model-predictive controller."""
+
+    horizon_steps: int = Field(20, ge=2, le=200)
+    """Prediction horizon in steps [-]."""
+    step_s: float = Field(0.1, gt=0.0, le=1.0)
+    """Prediction step [s]; the controller may be called at another rate (the plan is shifted
+    by the elapsed whole steps)."""
+    integrator_substeps: int = Field(2, ge=1, le=10)
+    """RK4 sub-steps per prediction step [-]. The yaw axis is stiff (I_z / damping is about
+    0.05 s), so one RK4 step of 0.1 s is at its stability limit; 2 keeps it accurate."""
+    abs_smoothing_m_s: float = Field(0.01, gt=0.0, le=0.1)
+    """``|v|`` in the quadratic damping is ``sqrt(v^2 + eps^2)``, smooth for the solver
+    [m/s or rad/s]."""
+
+    pose_weight: Vec4 = (200.0, 200.0, 300.0, 200.0)
+    """Weight on the pose error in the yaw frame: along, across [1/m^2], depth [1/m^2],
+    yaw [1/rad^2]."""
+    velocity_weight: Vec4 = (20.0, 20.0, 20.0, 10.0)
+    """Weight on body velocity (towards zero) while holding a pose or an axis
+    [s^2/m^2, s^2/m^2, s^2/m^2, s^2/rad^2]."""
+    velocity_tracking_weight: Vec4 = (400.0, 400.0, 400.0, 400.0)
+    """Weight on the body-velocity error of a velocity request
+    [s^2/m^2, s^2/m^2, s^2/m^2, s^2/rad^2]."""
+    effort_weight: float = Field(1e-4, ge=0.0)
+    """Weight on each thruster's squared force [1/N^2]."""
+    effort_rate_weight: float = Field(2e-3, ge=0.0)
+    """Weight on each thruster's squared force change between steps (the first one against
+    the last applied force) [1/N^2]."""
+    terminal_weight_factor: float = Field(5.0, ge=0.0)
+    """The last predicted state's pose and velocity weights are this times the stage ones [-]."""
+    use_velocity_limits: bool = True
+    """Bound the predicted body velocity by ``vehicle.velocity_limits`` (relaxed to the current
+    speed when the vehicle is already faster, so the problem stays feasible)."""
+
+    solver: MpcSolver = "sqp_qrqp"
+    """NLP solver: CasADi ``sqpmethod`` with the ``qrqp`` QP solver, or IPOPT (both use the
+    Gauss-Newton Hessian of the least-squares cost)."""
+    max_iterations: int = Field(10, ge=0, le=1000)
+    """Iteration cap of the NLP solver [-]; bounds the effort per step deterministically.
+    0 forces every solve to fail (fault injection: the PID fallback runs)."""
+    qp_max_iterations: int = Field(100, ge=1, le=10000)
+    """Iteration cap of the QP sub-solver (``sqp_qrqp`` only) [-]."""
+    tolerance: float = Field(1e-6, gt=0.0, le=1e-1)
+    """Convergence tolerance of the NLP solver (primal and dual infeasibility) [-]."""
+    wall_clock_budget_enabled: bool = False
+    """Stop a solve after ``wall_clock_budget_s`` of real time. Only for real boards: it makes
+    results depend on machine load, so it is off in simulation (the iteration cap bounds the
+    effort instead)."""
+    wall_clock_budget_s: float = Field(0.05, gt=0.0, le=1.0)
+    """Real-time budget per solve when enabled [s]."""
+
+    disturbance_observer: MpcDisturbanceObserverConfig = MpcDisturbanceObserverConfig()
+    """Online estimate of a constant body-frame disturbance."""
+
+    fault_injection_after_steps: int = Field(-1, ge=-1)
+    """Testing aid: from this many steps on every solve is given an infeasible thrust demand
+    (a body X force of ``fault_injection_force_n``), so the solver fails and the PID fallback
+    runs. -1 = off."""
+    fault_injection_force_n: float = Field(1e4, gt=0.0)
+    """The infeasible body X force demanded by fault injection [N]."""
+
+    _nn = field_validator("pose_weight", "velocity_weight", "velocity_tracking_weight")(
+        nonnegative_each
+    )
