@@ -72,6 +72,11 @@ class FunnelGeometryConfig(StrictModel):
     """Capsule radius of the wall [m]."""
     friction: float = Field(0.5, gt=0, le=2.0)
     """Coulomb friction coefficient probe-funnel [-]; seating needs friction < cot(wall angle)."""
+    seat_axial_tolerance_m: float = Field(0.01, gt=0)
+    """A probe counts as seated when its tip is within this distance of its throat, along the
+    funnel axis [m]."""
+    seat_radial_tolerance_m: float = Field(0.01, gt=0)
+    """... and within this distance of the funnel axis [m]."""
 
     def half_angle_rad(self, probe_radius_m: float) -> float:
         """Half-angle of the cone wall to the funnel axis [rad]."""

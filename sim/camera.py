@@ -1,0 +1,312 @@
+"""The simulated forward camera: offscreen MuJoCo rendering with an underwater look.
+
+Intrinsics are those of :func:`iauv_toolbox.geometry.camera.camera_matrix` (MuJoCo's ``fovy``
+is the vertical field of view, :func:`~iauv_toolbox.geometry.camera.vertical_fov_deg`);
+extrinsics come from ``vehicle.camera`` (:func:`~iauv_toolbox.geometry.camera.camera_to_body_rotation`).
+Water is applied per pixel from the depth buffer with the single-scattering model of
+:mod:`iauv_toolbox.config.water`:
+
+    I_c = J_c exp(-beta_c r) + B_c (1 - exp(-beta_c r))
+
+in linear radiance (the rendered sRGB-ish values are decoded with gamma 2 first), then
+Gaussian sensor noise is added. ``optics.model = "mujoco_fog"`` uses MuJoCo's own linear fog
+instead (one colour, no depth pass), ``"clear"`` renders the scene as lit.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import cv2  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from numpy.typing import NDArray  # noqa: E402
+
+from iauv_toolbox.config.root import Config  # noqa: E402
+from iauv_toolbox.config.vehicle import CameraConfig  # noqa: E402
+from iauv_toolbox.config.water import WaterOpticsConfig  # noqa: E402
+from iauv_toolbox.geometry.camera import (  # noqa: E402
+    camera_matrix,
+    camera_to_body_rotation,
+    vertical_fov_deg,
+)
+from iauv_toolbox.interfaces.measurements import CameraFrame  # noqa: E402
+
+from .frames import frd_to_mj, matrix_to_quat, rot_ned_to_mj  # noqa: E402
+
+FloatArray = NDArray[np.float64]
+
+CAMERA_NAME = "front_camera"
+VEHICLE_BODY = "vehicle"
+#: Display gamma of rendered values (2 instead of sRGB's ~2.2: encoding is a square root).
+_GAMMA = 2.0
+
+
+def camera_mount_mj(cam: CameraConfig) -> tuple[FloatArray, FloatArray, float]:
+    """Position, quaternion (w, x, y, z) and ``fovy`` [deg] of the MuJoCo camera in the body.
+
+    The MuJoCo camera frame (x right, y up, looking along -z) is the OpenCV optical frame
+    (x right, y down, z forward) turned half a turn about x, the same map as FRD -> FLU, so
+    its body rotation is the FRD one mapped by :func:`sim.frames.rot_ned_to_mj`.
+    """
+    R_bc = camera_to_body_rotation(np.radians(cam.mount_rpy_deg))
+    pos = frd_to_mj(np.asarray(cam.position_m, dtype=np.float64))
+    quat = matrix_to_quat(rot_ned_to_mj(R_bc))
+    return pos, quat, vertical_fov_deg(cam.hfov_deg, cam.width_px, cam.height_px)
+
+
+def camera_xml(cam: CameraConfig, name: str = CAMERA_NAME) -> str:
+    """``<camera>`` element for the vehicle body (what ``sim.mjcf_vehicle`` should emit)."""
+    pos, quat, fovy = camera_mount_mj(cam)
+    p = " ".join(f"{v:.9g}" for v in pos)
+    q = " ".join(f"{v:.9g}" for v in quat)
+    return f'<camera name="{name}" pos="{p}" quat="{q}" fovy="{fovy:.9g}"/>'
+
+
+def ray_length_factor(K: FloatArray, width_px: int, height_px: int) -> NDArray[np.float32]:
+    """Per-pixel ratio of range along the ray to depth along the optical axis, (H, W) [-]."""
+    u = (np.arange(width_px, dtype=np.float64) + 0.5 - K[0, 2]) / K[0, 0]
+    v = (np.arange(height_px, dtype=np.float64) + 0.5 - K[1, 2]) / K[1, 1]
+    return np.sqrt(1.0 + u[None, :] ** 2 + v[:, None] ** 2).astype(np.float32)
+
+
+def _decode_lut() -> NDArray[np.float32]:
+    return ((np.arange(256, dtype=np.float32) / 255.0) ** _GAMMA).reshape(1, 256)
+
+
+_DECODE = _decode_lut()
+
+
+def underwater_image(
+    rgb: NDArray[np.uint8], range_m: NDArray[np.float32], optics: WaterOpticsConfig
+) -> NDArray[np.float32]:
+    """Apply the attenuation / veiling-light model to a rendered image (no noise).
+
+    Parameters
+    ----------
+    rgb : (H, W, 3) uint8
+        Rendered, lit scene (gamma-encoded, gamma 2).
+    range_m : (H, W) float32
+        Distance from the camera centre to the surface seen by each pixel [m].
+    optics : WaterOpticsConfig
+        Attenuation coefficients, turbidity and veiling light.
+
+    Returns
+    -------
+    (H, W, 3) float32
+        Gamma-encoded image in [0, 255].
+    """
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be (H, W, 3) uint8, is {rgb.shape} {rgb.dtype}")
+    if range_m.shape != rgb.shape[:2]:
+        raise ValueError(f"range_m must be {rgb.shape[:2]}, is {range_m.shape}")
+    r = np.ascontiguousarray(range_m, dtype=np.float32)
+    lin = cv2.LUT(rgb, _DECODE)  # J, linear radiance
+    beta = optics.attenuation_rgb_1_m()
+    t = cv2.merge([cv2.exp(r * np.float32(-b)) for b in beta])  # exp(-beta_c r)
+    Bv = np.asarray(optics.veiling_light_rgb, dtype=np.float32)
+    out = (np.asarray(lin, dtype=np.float32) - Bv) * np.asarray(t, dtype=np.float32)
+    out += Bv  # I = (J - B) t + B
+    enc = cv2.multiply(cv2.sqrt(cv2.max(out, 0.0)), 255.0)  # gamma-encode
+    return np.asarray(enc, dtype=np.float32)
+
+
+class CameraRenderer:
+    """Renders :class:`CameraFrame` objects from the vehicle's ``front_camera``.
+
+    Parameters
+    ----------
+    model : mujoco.MjModel
+        A model built by :func:`sim.mjcf.build_model_xml` (or any model with the camera).
+    cfg : Config
+        ``vehicle.camera`` (resolution, field of view, mount) and ``sim.optics``.
+    rng : numpy.random.Generator, optional
+        Source of pixel noise; ``None`` seeds one with 0 (deterministic).
+    camera_name : str
+        The MuJoCo camera to render.
+
+    Notes
+    -----
+    Rendering is offscreen (``MUJOCO_GL=egl`` by default) with MuJoCo's OpenGL renderer, the
+    one ``mujoco.Renderer`` wraps; colour and depth are read from the same pass (``mujoco.
+    Renderer`` reads one of them per pass, which would double the cost of the water model).
+
+    The renderer owns the camera's intrinsics and mount: it writes ``fovy`` and, when the
+    camera sits on the ``vehicle`` body, its position and orientation from the configuration
+    into the model, so the image always matches ``CameraFrame.K`` and ``R_body_camera``. It
+    also sets the model's clipping and fog distances (MuJoCo scales those by the model extent).
+    """
+
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        cfg: Config,
+        rng: np.random.Generator | None = None,
+        camera_name: str = CAMERA_NAME,
+    ) -> None:
+        cam = cfg.vehicle.camera
+        o = cfg.sim.optics
+        self._optics = o
+        self._model = model
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self.width_px, self.height_px = cam.width_px, cam.height_px
+        cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera_name)
+        if cam_id < 0:
+            raise ValueError(f"the model has no camera named {camera_name!r}")
+        if model.vis.global_.offwidth < cam.width_px or model.vis.global_.offheight < cam.height_px:
+            raise ValueError(
+                f"the model's offscreen buffer ({model.vis.global_.offwidth} x "
+                f"{model.vis.global_.offheight}) is smaller than the camera image "
+                f"({cam.width_px} x {cam.height_px}): set <visual><global offwidth offheight>"
+            )
+        self._cam_id = int(cam_id)
+        pos, quat, fovy = camera_mount_mj(cam)
+        model.cam_fovy[cam_id] = fovy
+        body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.cam_bodyid[cam_id]))
+        if body == VEHICLE_BODY:
+            model.cam_pos[cam_id] = pos
+            model.cam_quat[cam_id] = quat
+        self.K = camera_matrix(cam.hfov_deg, cam.width_px, cam.height_px)
+        self.R_body_camera = camera_to_body_rotation(np.radians(cam.mount_rpy_deg))
+        self.t_body_camera_m = np.asarray(cam.position_m, dtype=np.float64)
+        extent = float(model.stat.extent)
+        model.vis.map.znear = o.near_clip_m / extent
+        model.vis.map.zfar = o.far_clip_m / extent
+        model.vis.map.fogstart = 0.0
+        model.vis.map.fogend = o.visibility_m() / extent
+        model.vis.rgba.fog[:3] = o.veiling_light_rgb
+        model.vis.rgba.haze[:3] = o.veiling_light_rgb
+        # depth buffer -> metric depth (reverse-Z buffer, as mujoco.Renderer converts it)
+        n, f = o.near_clip_m, o.far_clip_m
+        c = -(f + n) / (f - n)
+        d = -2.0 * f * n / (f - n)
+        self._zc, self._zd = -0.5 * c - 0.5, -0.5 * d
+        self._gl = mujoco.GLContext(cam.width_px, cam.height_px)
+        self._gl.make_current()
+        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
+        self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self._scene = mujoco.MjvScene(model, maxgeom=10000)
+        F = mujoco.mjtRndFlag
+        self._scene.flags[F.mjRND_SHADOW] = o.shadows
+        self._scene.flags[F.mjRND_REFLECTION] = False
+        self._scene.flags[F.mjRND_SKYBOX] = False  # the tank walls enclose the view
+        self._scene.flags[F.mjRND_HAZE] = False
+        self._scene.flags[F.mjRND_FOG] = o.model == "mujoco_fog"
+        self._rect = mujoco.MjrRect(0, 0, cam.width_px, cam.height_px)
+        self._mjcam = mujoco.MjvCamera()
+        self._mjcam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._mjcam.fixedcamid = self._cam_id
+        self._option = mujoco.MjvOption()
+        self._rgb = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
+        self._depth = np.empty((cam.height_px, cam.width_px), dtype=np.float32)
+        self._ray = ray_length_factor(self.K, cam.width_px, cam.height_px)
+        # sensor noise: a fixed bank of unit normals, cropped at a random offset per frame
+        pad = 32
+        self._noise = self._rng.standard_normal(
+            (cam.height_px + pad, cam.width_px + pad, 3), dtype=np.float32
+        )
+        self._pad = pad
+        self.frames_rendered = 0
+        self._closed = False
+
+    # -- low level ---------------------------------------------------------------------------
+
+    def _render_pass(self, data: mujoco.MjData, depth: bool, segment: bool = False) -> None:
+        if self._closed:
+            raise RuntimeError("CameraRenderer used after close()")
+        # make the camera pose current for data.qpos (mj_step leaves kinematics one step old)
+        mujoco.mj_kinematics(self._model, data)
+        mujoco.mj_camlight(self._model, data)
+        self._gl.make_current()
+        mujoco.mjv_updateScene(
+            self._model,
+            data,
+            self._option,
+            None,
+            self._mjcam,
+            mujoco.mjtCatBit.mjCAT_ALL.value,
+            self._scene,
+        )
+        F = mujoco.mjtRndFlag
+        saved = self._scene.flags.copy()
+        if segment:
+            self._scene.flags[F.mjRND_SEGMENT] = True
+            self._scene.flags[F.mjRND_IDCOLOR] = True
+        try:
+            mujoco.mjr_render(self._rect, self._scene, self._con)
+        finally:
+            np.copyto(self._scene.flags, saved)
+        mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, self._con)
+
+    def _range_m(self) -> NDArray[np.float32]:
+        # OpenGL rows run bottom-up
+        z = np.float32(self._zd) / (self._depth[::-1] + np.float32(self._zc))  # metric depth
+        return np.asarray(cv2.multiply(z, self._ray), dtype=np.float32)
+
+    # -- public --------------------------------------------------------------------------------
+
+    def render_range(self, data: mujoco.MjData) -> NDArray[np.float32]:
+        """Range from the camera centre to the surface seen by each pixel, (H, W) [m]."""
+        self._render_pass(data, depth=True)
+        return self._range_m()
+
+    def render_geom_ids(self, data: mujoco.MjData) -> NDArray[np.int32]:
+        """Id of the geom seen by each pixel (-1 = none), (H, W): ground-truth labels."""
+        self._render_pass(data, depth=False, segment=True)
+        seg = self._rgb[::-1].astype(np.int32)
+        segid = seg[:, :, 0] + seg[:, :, 1] * 256 + seg[:, :, 2] * 65536
+        ng = self._scene.ngeom
+        lut = np.full(ng + 1, -1, dtype=np.int32)
+        for i in range(ng):
+            g = self._scene.geoms[i]
+            if g.segid >= 0 and g.objtype == int(mujoco.mjtObj.mjOBJ_GEOM):
+                lut[g.segid + 1] = g.objid
+        return lut[np.clip(segid, 0, ng)]
+
+    def render_image(self, data: mujoco.MjData) -> NDArray[np.uint8]:
+        """The camera image (H, W, 3) RGB uint8 for the current state of ``data``."""
+        o = self._optics
+        water = o.model == "beer_lambert"
+        self._render_pass(data, depth=water)
+        rgb = np.ascontiguousarray(self._rgb[::-1])
+        if water:
+            img = underwater_image(rgb, self._range_m(), o)
+        else:
+            img = rgb.astype(np.float32)
+        if o.pixel_noise_std > 0.0:
+            i, j = self._rng.integers(0, self._pad, size=2)
+            n = self._noise[i : i + self.height_px, j : j + self.width_px]
+            img = np.asarray(cv2.scaleAdd(n, float(o.pixel_noise_std), img), dtype=np.float32)
+        self.frames_rendered += 1
+        out = cv2.convertScaleAbs(img)  # round and saturate to uint8
+        return np.asarray(out, dtype=np.uint8)
+
+    def render(self, data: mujoco.MjData, stamp_s: float) -> CameraFrame:
+        """A :class:`CameraFrame` of the current state, stamped ``stamp_s`` [s]."""
+        if not math.isfinite(stamp_s):
+            raise ValueError(f"stamp_s must be finite, is {stamp_s}")
+        return CameraFrame(
+            stamp_s=float(stamp_s),
+            image=self.render_image(data),
+            K=self.K.copy(),
+            R_body_camera=self.R_body_camera.copy(),
+            t_body_camera_m=self.t_body_camera_m.copy(),
+        )
+
+    def close(self) -> None:
+        """Free the OpenGL context (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._con.free()
+        self._gl.free()
+
+    def __enter__(self) -> CameraRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
