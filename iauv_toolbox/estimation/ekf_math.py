@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -171,7 +172,7 @@ def joseph_update(
     -------
     x, P, K : posterior state (n,), covariance (n, n) (symmetric) and gain (n, m).
     """
-    K: FloatArray = np.linalg.solve(inn.S, inn.PHt.T).T  # eq. (7): K = P H' (H P H' + R)^-1
+    K = cast(FloatArray, np.linalg.solve(inn.S, inn.PHt.T).T)  # eq. (7): K = P H' (H P H' + R)^-1
     x = x + K @ inn.y  # eq. (8): x = x + K (z - H x)
     M = P - K @ inn.PHt.T  # (I - K H) P
     # eq. (9) in Joseph form: P = (I - K H) P (I - K H)' + K R K'
