@@ -149,10 +149,10 @@ def test_orientation_composition_jacobians_match_finite_differences_to_1e_6() ->
         rpy_b = np.array([rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-1, 1)])
         _, J_att, J_body, _ = em.compose_orientation(att, R, rpy_b)
 
-        def f_att(a):
+        def f_att(a, rpy_b=rpy_b):
             return matrix_to_rpy(rpy_to_matrix(*a) @ rpy_to_matrix(*rpy_b))
 
-        def f_body(b):
+        def f_body(b, R=R):
             return matrix_to_rpy(R @ rpy_to_matrix(*b))
 
         np.testing.assert_allclose(J_att, _num_jac(f_att, att), atol=1e-6)

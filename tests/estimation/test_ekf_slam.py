@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 from ekf_scenarios import (
     PANEL_ID,
-    filter_config_matching_model,
     make_detection,
     model_measurements,
     panel_pose,
