@@ -160,21 +160,30 @@ def margins(open_loop: ct.TransferFunction) -> Margins:
     return Margins(float(gm), float(pm), float(wpc), float(wgc))
 
 
+def step_metrics_from_samples(
+    t: np.ndarray, y: np.ndarray, amplitude: float, band: float
+) -> dict[str, float]:
+    """Overshoot [%] and settling time [s] into ``band`` (absolute) of sampled step response ``y``."""
+    outside = np.nonzero(np.abs(y - amplitude) > band)[0]
+    if outside.size == 0:
+        settle = float(t[0])
+    elif outside[-1] + 1 >= t.size:
+        settle = float("inf")
+    else:
+        settle = float(t[outside[-1] + 1])
+    return {
+        "overshoot_pct": float(max(0.0, (np.max(y) - amplitude) / amplitude * 100.0)),
+        "settling_time_s": settle,
+    }
+
+
 def step_metrics(
     sys: ct.TransferFunction, amplitude: float, t_end_s: float, band: float
 ) -> dict[str, float]:
     """Overshoot [%] and settling time [s] into ``band`` (absolute) of a step of ``amplitude``."""
     t = np.linspace(0.0, t_end_s, 4001)
-    resp = ct.step_response(sys * amplitude, T=t)
-    y = np.asarray(resp.outputs).ravel()
-    outside = np.nonzero(np.abs(y - amplitude) > band)[0]
-    settle = float(t[outside[-1] + 1]) if outside.size and outside[-1] + 1 < t.size else 0.0
-    if outside.size and outside[-1] + 1 >= t.size:
-        settle = float("inf")
-    return {
-        "overshoot_pct": float(max(0.0, (y.max() - amplitude) / amplitude * 100.0)),
-        "settling_time_s": settle,
-    }
+    y = np.asarray(ct.step_response(sys * amplitude, T=t).outputs).ravel()
+    return step_metrics_from_samples(t, y, amplitude, band)
 
 
 def peak_disturbance_error(
