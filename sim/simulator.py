@@ -182,7 +182,7 @@ class Simulator:
         if self._renderer is None:
             from .camera import CameraRenderer
 
-            self._renderer = CameraRenderer(self.model, self.cfg)
+            self._renderer = CameraRenderer(self.model, self.cfg, rng=self._camera_rng)
         return self._renderer
 
     def _broadphase_setup(self) -> None:
@@ -257,7 +257,10 @@ class Simulator:
         mujoco.mj_forward(m, d)
 
         ss = np.random.SeedSequence(self.seed)
-        s_current, s_pert, s_sensors = ss.spawn(3)
+        s_current, s_pert, s_sensors, s_camera = ss.spawn(4)
+        self._camera_rng = np.random.default_rng(s_camera)
+        if self._renderer is not None and hasattr(self._renderer, "_rng"):
+            self._renderer._rng = self._camera_rng  # pixel noise re-seeded with the run
         self.current = WaterCurrent(self.cfg.sim.current, np.random.default_rng(s_current))
         self.perturbation: PerturbationThruster | None = None
         if self.perturbation_enabled:
@@ -497,11 +500,9 @@ class Simulator:
             from .sensors import Truth
 
             p, R, nu = self._pose_twist()
-            truth = Truth(
-                position_ned=p, rpy=matrix_to_rpy(R), body_twist=BodyTwist.from_array(nu), stamp_s=t
-            )
+            truth = Truth(position_ned=p, rpy=matrix_to_rpy(R), body_twist=nu, stamp_s=t)
             for meas in self._sensors.poll(t, truth):
-                self._push(float(meas.stamp_s), meas)
+                self._push(t, meas)  # delivered now (a USBL fix keeps its earlier ping stamp)
         if self._contacts is not None and hasattr(self._contacts, "update"):
             self._contacts.update(self.data, t)
         if self.camera_enabled and t + 1e-9 >= self._next_frame_s:
