@@ -100,6 +100,9 @@ class PoseLoopConfig(PidLoopConfig):
     """Pose PID: error in m (rad for yaw) -> desired velocity in m/s (rad/s); kp in 1/s.
     Keys left out keep these defaults (per axis and per gain)."""
 
+    gains: AxisGains = Field(default_factory=_pose_gains)
+    """Per-axis gains."""
+
     @model_validator(mode="before")
     @classmethod
     def _defaults(cls, data: Any) -> Any:
@@ -109,6 +112,9 @@ class PoseLoopConfig(PidLoopConfig):
 class VelocityLoopConfig(PidLoopConfig):
     """Velocity PID: error in m/s (rad/s) -> force in N (moment in N m); kp in N s/m
     (N m s/rad). Keys left out keep these defaults (per axis and per gain)."""
+
+    gains: AxisGains = Field(default_factory=_velocity_gains)
+    """Per-axis gains."""
 
     @model_validator(mode="before")
     @classmethod
