@@ -189,3 +189,62 @@ def added_mass_residual_wrench(
     out[:3] = -a * nd[:3] - _cross(nr[3:], av)
     out[3:] = -_cross(nr[:3], av)
     return out
+
+
+def tick_wrench(
+    R: tuple[float, ...] | list[float],
+    nu: tuple[float, ...] | list[float],
+    water_ned: tuple[float, ...] | list[float],
+    d_lin: tuple[float, ...] | list[float],
+    d_quad: tuple[float, ...] | list[float],
+    weight_n: float,
+    buoyancy_n: float,
+    cb: tuple[float, ...] | list[float],
+) -> tuple[list[float], list[float], list[float]]:
+    """Damping + restoring body wrench in plain floats, the simulator's per-tick hot path.
+
+    Same result as :func:`relative_twist` -> :func:`damping_wrench` plus
+    :func:`restoring_wrench` (``tests/sim/test_hydrodynamics.py`` checks they agree to 1e-12),
+    without numpy's per-call overhead on 3- and 6-vectors.
+
+    Parameters
+    ----------
+    R : 9 floats
+        Body-to-NED rotation, row-major.
+    nu : 6 floats
+        Body twist over ground [m/s, rad/s].
+    water_ned : 3 floats
+        Water velocity at the vehicle, NED [m/s].
+    d_lin, d_quad : 6 floats
+        Damping coefficients (see :func:`damping_wrench`).
+    weight_n, buoyancy_n : float
+        Weight at the CG and buoyancy at the CB [N].
+    cb : 3 floats
+        Centre of buoyancy, body frame [m].
+
+    Returns
+    -------
+    (total, damping, restoring) : three lists of 6 floats [N, N m]
+    """
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    wn, we, wd = water_ned
+    # water velocity in the body frame: R^T w
+    wb0 = r00 * wn + r10 * we + r20 * wd
+    wb1 = r01 * wn + r11 * we + r21 * wd
+    wb2 = r02 * wn + r12 * we + r22 * wd
+    rel = (nu[0] - wb0, nu[1] - wb1, nu[2] - wb2, nu[3], nu[4], nu[5])
+    damp = [-(d_lin[i] + d_quad[i] * abs(rel[i])) * rel[i] for i in range(6)]
+    # -g(eta): weight down at the CG, buoyancy up at the CB; NED down in body = row 2 of R
+    net = weight_n - buoyancy_n
+    fb0, fb1, fb2 = -buoyancy_n * r20, -buoyancy_n * r21, -buoyancy_n * r22
+    c0, c1, c2 = cb
+    rest = [
+        net * r20,
+        net * r21,
+        net * r22,
+        c1 * fb2 - c2 * fb1,
+        c2 * fb0 - c0 * fb2,
+        c0 * fb1 - c1 * fb0,
+    ]
+    total = [damp[i] + rest[i] for i in range(6)]
+    return total, damp, rest

@@ -56,10 +56,9 @@ from iauv_toolbox.types import BodyTwist, BodyWrench, NedPose, VehicleState  # n
 from .frames import F, matrix_to_quat  # noqa: E402
 from .hydrodynamics import (  # noqa: E402
     added_mass_residual_wrench,
-    damping_wrench,
-    restoring_wrench,
     split_added_mass,
     submerged_fraction,
+    tick_wrench,
 )
 from .mjcf import build_model_xml  # noqa: E402
 from .mjcf_vehicle import FREE_JOINT, VEHICLE_BODY  # noqa: E402
@@ -146,16 +145,22 @@ class Simulator:
         self._buoyancy_full_n = self._weight_n + v.net_buoyancy_n
         self._r_cb = np.array(v.center_of_buoyancy_m, dtype=np.float64)
         self._rho = cfg.tank.water_density_kg_m3
+        self._d_lin_l = self._d_lin.tolist()
+        self._d_quad_l = self._d_quad.tolist()
+        self._r_cb_l = self._r_cb.tolist()
 
         self.thrusters = ThrusterBank(v)
         self._mat9 = np.zeros(9)
         self._zero6 = np.zeros(6)
         self._contact_bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
         self._clear_m: float = -math.inf
+        self._collide = True
+        self._collide_prev = True
         self._broadphase_setup()
 
         # --- optional parts built by the world helpers -------------------------------------
         self._renderer: Any = None
+        self._truth_fast: bool | None = None
         self._contacts: Any = self._make_contact_monitor()
         self.rejected_commands = 0
         """Commands refused by :meth:`command` (wrong type or length)."""
@@ -277,9 +282,12 @@ class Simulator:
         self.thrusters.reset()
         d.ctrl[:] = 0.0
         self._external = np.zeros(6)
+        self._external_l = [0.0] * 6
         self._step = 0
         self._forces_t_s = -1.0
         self._clear_m = -math.inf  # forces a full broad-phase check at the first tick
+        self._collide = True
+        self._collide_prev = True
         self._pert_force_body = np.zeros(6)
         z = np.zeros(6)
         self._last_raw = (z, z, z, z, z, z)
@@ -386,6 +394,7 @@ class Simulator:
         if not isinstance(wrench, BodyWrench):
             raise TypeError(f"set_external_wrench takes a BodyWrench, got {type(wrench).__name__}")
         self._external = wrench.as_array()
+        self._external_l = self._external.tolist()
 
     def set_current(self, ned_m_s: ArrayLike) -> None:
         """Override the constant part of the water current [m/s] NED (from the next tick)."""
@@ -409,7 +418,7 @@ class Simulator:
 
     def wrench_breakdown(self) -> WrenchBreakdown:
         """The body wrenches that acted in the last tick, by cause (thrusters: now)."""
-        nu, damp, restoring, external, pert, am = self._last_raw
+        nu, damp, restoring, external, pert, am = (np.asarray(x, float) for x in self._last_raw)
         rot_damp = np.zeros(6)
         rot_damp[3:] = -self._d_lin_all[3:] * nu[3:]
         return WrenchBreakdown(
@@ -431,63 +440,125 @@ class Simulator:
         """The contact monitor's report (seated probes, hull collisions, event log)."""
         if self._contacts is None:
             raise RuntimeError("sim.contacts is not available in this build")
-        return self._contacts.report()
+        mujoco.mj_kinematics(self.model, self.data)  # probe tips of the current state
+        return self._contacts.report(self.data)
 
     # ---------------------------------------------------------------------------- internals
+    def _state_floats(self) -> tuple[list[float], list[float], list[float]]:
+        """(position NED, R body->NED row-major, body twist over ground) as plain floats."""
+        d, q, w = self.data, self._qadr, self._vadr
+        x, y, z, qw, qx, qy, qz = d.qpos[q : q + 7].tolist()
+        vx, vy, vz, wx, wy, wz = d.qvel[w : w + 6].tolist()
+        n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
+        # MuJoCo rotation of the quaternion, then F R F (flip the signs of row/col 1 and 2 once)
+        m00 = 1 - 2 * (qy * qy + qz * qz)
+        m01 = 2 * (qx * qy - qw * qz)
+        m02 = 2 * (qx * qz + qw * qy)
+        m10 = 2 * (qx * qy + qw * qz)
+        m11 = 1 - 2 * (qx * qx + qz * qz)
+        m12 = 2 * (qy * qz - qw * qx)
+        m20 = 2 * (qx * qz - qw * qy)
+        m21 = 2 * (qy * qz + qw * qx)
+        m22 = 1 - 2 * (qx * qx + qy * qy)
+        R = [m00, -m01, -m02, -m10, m11, m12, -m20, m21, m22]
+        # world velocity NED = F v_mj; body velocity = R^T v_ned
+        vn, ve, vd = vx, -vy, -vz
+        u = R[0] * vn + R[3] * ve + R[6] * vd
+        v = R[1] * vn + R[4] * ve + R[7] * vd
+        ww = R[2] * vn + R[5] * ve + R[8] * vd
+        return [x, -y, -z], R, [u, v, ww, wx, -wy, -wz]
+
     def _update_forces(self) -> None:
         """Recompute the held wrench at a tick start (see the module docstring)."""
-        t = self.clock_s()
+        t = self._step * self._dt
         first = self._forces_t_s < 0.0
         if not first:
             self.current.step(self._tick_s)
-        p, R, nu = self._pose_twist()
-        current = self.current.velocity_ned_m_s
-        water = current
+        p, R, nu = self._state_floats()
+        water = self.current.velocity_ned_m_s.tolist()
+        current = water
         if self.perturbation is not None:
             self.perturbation.step(t, 0.0 if first else self._tick_s)
-            water = current + self.perturbation.water_velocity_ned(p, R)
-        self._water_ned = water
-        # damping on the velocity relative to the water: -D(nu_r) nu_r
-        nu_r = nu.copy()
-        nu_r[:3] -= R.T @ water
-        damp = damping_wrench(nu_r, self._d_lin, self._d_quad)
-        if self.perturbation is not None:
-            nu_c = nu.copy()
-            nu_c[:3] -= R.T @ current
-            self._pert_force_body = damp - damping_wrench(nu_c, self._d_lin, self._d_quad)
-        # weight at the CG, buoyancy at the CB: -g(eta) (Fossen 2011, eq. 4.6)
-        cb_depth = p[2] + float(R[2, :] @ self._r_cb)
+            jet = self.perturbation.water_velocity_ned(np.array(p), np.array(R).reshape(3, 3))
+            water = [current[i] + float(jet[i]) for i in range(3)]
+        self._water_ned = np.array(water)
+        # cb depth: down of the vehicle centre + (R r_cb)_down
+        cb = self._r_cb_l
+        cb_depth = p[2] + R[6] * cb[0] + R[7] * cb[1] + R[8] * cb[2]
         buoy = self._buoyancy_full_n * submerged_fraction(
             cb_depth, self.cfg.sim.surface_transition_m
         )
-        restoring = restoring_wrench(R, self._weight_n, buoy, self._r_cb)
-        total = damp + restoring + self._external
+        # damping on the water-relative velocity and -g(eta) (Fossen 2011, eq. 4.6)
+        total, damp, rest = tick_wrench(
+            R, nu, water, self._d_lin_l, self._d_quad_l, self._weight_n, buoy, cb
+        )
+        ext = self._external_l
+        total = [total[i] + ext[i] for i in range(6)]
+        pert = self._zero6
+        if self.perturbation is not None:
+            _, damp0, _ = tick_wrench(
+                R, nu, current, self._d_lin_l, self._d_quad_l, self._weight_n, buoy, cb
+            )
+            pert = np.array(damp) - np.array(damp0)
+        self._pert_force_body = pert
         am = self._zero6
         if self._has_am_residual:
+            nu_r = np.array(nu)
+            nu_r[:3] -= np.array(R).reshape(3, 3).T @ np.array(water)
             if self._prev_nu_r is not None:
                 nu_r_dot = (nu_r - self._prev_nu_r) / self._tick_s
                 am = added_mass_residual_wrench(self._am_residual, nu_r, nu_r_dot)
+                total = [total[i] + float(am[i]) for i in range(6)]
             self._prev_nu_r = nu_r
-            total = total + am
-        # body wrench -> MuJoCo world (force at the CoM, torque), held for the tick
-        xf = self.data.xfrc_applied[self._body]
-        xf[:3] = _FLIP * (R @ total[:3])
-        xf[3:] = _FLIP * (R @ total[3:])
-        # collision detection only where contact can happen this tick
-        speed = math.sqrt(float(nu[:3] @ nu[:3])) + self._vehicle_radius_m * math.sqrt(
-            float(nu[3:] @ nu[3:])
+        # body wrench -> MuJoCo world: F R tau (force at the CoM, torque), held for the tick
+        fx, fy, fz, tx, ty, tz = total
+        self.data.xfrc_applied[self._body] = (
+            R[0] * fx + R[1] * fy + R[2] * fz,
+            -(R[3] * fx + R[4] * fy + R[5] * fz),
+            -(R[6] * fx + R[7] * fy + R[8] * fz),
+            R[0] * tx + R[1] * ty + R[2] * tz,
+            -(R[3] * tx + R[4] * ty + R[5] * tz),
+            -(R[6] * tx + R[7] * ty + R[8] * tz),
         )
-        if self._contacts_needed(_FLIP * p, speed):
+        # collision detection only where contact can happen this tick
+        speed = math.sqrt(nu[0] ** 2 + nu[1] ** 2 + nu[2] ** 2) + self._vehicle_radius_m * (
+            math.sqrt(nu[3] ** 2 + nu[4] ** 2 + nu[5] ** 2)
+        )
+        self._collide_prev = self._collide
+        self._collide = self._contacts_needed(np.array([p[0], -p[1], -p[2]]), speed)
+        if self._collide:
             self.model.opt.disableflags &= ~self._contact_bit
         else:
             self.model.opt.disableflags |= self._contact_bit
         self._forces_t_s = t
-        self._last_raw = (nu, damp, restoring, self._external, self._pert_force_body, am)
+        self._last_raw = (nu, damp, rest, ext, pert, am)
 
     def _kinematics_for_render(self) -> None:
         # positions only: keeps the solver warm start (and so the trajectory) untouched
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
+
+    def _make_truth(self, p: list[float], rpy: tuple[float, ...], nu: list[float], t: float) -> Any:
+        """A ``sim.sensors.Truth``; built without re-validation when its fields are the known
+        four (the values come straight from the physics state), else through its constructor."""
+        from .sensors import Truth
+
+        if self._truth_fast is None:
+            import dataclasses
+
+            names = {f.name for f in dataclasses.fields(Truth)}
+            self._truth_fast = names == {"position_ned", "rpy", "body_twist", "stamp_s"}
+        if not self._truth_fast:
+            return Truth(
+                position_ned=np.array(p), rpy=np.array(rpy), body_twist=np.array(nu), stamp_s=t
+            )
+        tr = object.__new__(Truth)
+        object.__setattr__(tr, "position_ned", np.array(p))
+        object.__setattr__(tr, "rpy", np.array(rpy))
+        object.__setattr__(tr, "body_twist", np.array(nu))
+        object.__setattr__(tr, "stamp_s", t)
+        return tr
 
     def _push(self, deliver_s: float, meas: Measurement) -> None:
         self._pending.append((deliver_s, self._seq, meas))
@@ -497,13 +568,18 @@ class Simulator:
         """Sensors, contacts and camera at a tick boundary (the physics state of now)."""
         t = self.clock_s()
         if self._sensors is not None:
-            from .sensors import Truth
-
-            p, R, nu = self._pose_twist()
-            truth = Truth(position_ned=p, rpy=matrix_to_rpy(R), body_twist=nu, stamp_s=t)
+            p, R, nu = self._state_floats()
+            # ZYX angles of R (as iauv_toolbox.geometry.rotations.matrix_to_rpy)
+            rpy = (
+                math.atan2(R[7], R[8]),
+                -math.asin(max(-1.0, min(1.0, R[6]))),
+                math.atan2(R[3], R[0]),
+            )
+            truth = self._make_truth(p, rpy, nu, t)
             for meas in self._sensors.poll(t, truth):
                 self._push(t, meas)  # delivered now (a USBL fix keeps its earlier ping stamp)
-        if self._contacts is not None and hasattr(self._contacts, "update"):
+        # the monitor only has work while collision detection runs (and once after, to clear)
+        if self._contacts is not None and (self._collide or self._collide_prev):
             self._contacts.update(self.data, t)
         if self.camera_enabled and t + 1e-9 >= self._next_frame_s:
             self._kinematics_for_render()
