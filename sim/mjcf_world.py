@@ -190,18 +190,19 @@ def funnel_throat_radius_m(cfg: Config, index: int) -> float:
 def funnel_wall_capsules(
     panel: PanelConfig, funnel: FunnelConfig, throat_radius_m: float
 ) -> list[tuple[FloatArray, FloatArray]]:
-    """Axis end points (mouth end, throat end) of a funnel's wall capsules, panel frame [m].
+    """Axis end points (mouth end, throat end) of a funnel's cone capsules, panel frame [m].
 
     The inner cone runs from radius ``mouth_radius_m`` at ``x = mouth_setback_m`` to
-    ``throat_radius_m`` at ``x = mouth_setback_m + length_m``. Each capsule's axis is that
+    ``throat_radius_m`` where the bore begins, ``throat_length_m`` before the back stop at
+    ``x = mouth_setback_m + length_m``. Each capsule's axis is that
     cone's generator moved out along the wall's normal by the capsule radius, so the capsules'
     inner surfaces are tangent to the cone.
     """
     g = panel.funnel_geometry
-    x0, x1 = g.mouth_setback_m, g.mouth_setback_m + g.length_m
+    x0, x1 = g.mouth_setback_m, g.mouth_setback_m + g.length_m - g.throat_length_m
     r0, r1, t = g.mouth_radius_m, throat_radius_m, g.wall_thickness_m
     # outward unit normal of the wall line in the (x, r) half plane
-    n = np.array([r0 - r1, g.length_m]) / math.hypot(r0 - r1, g.length_m)
+    n = np.array([r0 - r1, x1 - x0]) / math.hypot(r0 - r1, x1 - x0)
     (xa, ra), (xb, rb) = np.array([x0, r0]) + t * n, np.array([x1, r1]) + t * n
     cy, cz = funnel.center_yz_m
     out = []
@@ -249,6 +250,18 @@ def _funnel(geoms: _Geoms, cfg: Config, index: int) -> tuple[str, ...]:
         names.append(nm)
     cy, cz = funnel.center_yz_m
     x_throat = g.mouth_setback_m + g.length_m
+    # bore: capsules parallel to the axis at the throat radius, up to the back stop
+    if g.throat_length_m > 0.0:
+        rb = r_throat + t
+        xb = x_throat - g.throat_length_m
+        for i in range(g.wall_segments):
+            phi = 2.0 * math.pi * (i + 0.5) / g.wall_segments
+            d = np.array([0.0, math.cos(phi), math.sin(phi)]) * rb
+            a = np.array([xb, cy, cz]) + d
+            b = np.array([x_throat, cy, cz]) + d
+            nm = f"{funnel.name}_bore_{i:02d}"
+            geoms.capsule(nm, a, b, t, "funnel", ROLE_FUNNEL)
+            names.append(nm)
     # back stop: a disc whose front face is the throat plane; the probe tip seats on it
     stop_r = r_throat + 2.0 * t
     nm = f"{funnel.name}_stop"

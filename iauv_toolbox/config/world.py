@@ -63,7 +63,10 @@ class FunnelGeometryConfig(StrictModel):
     throat_clearance_m: float = Field(0.004, gt=0, le=0.005)
     """Throat inner radius minus probe radius [m] (must be <= 5 mm)."""
     length_m: float = Field(0.10, gt=0)
-    """Depth from mouth to throat along the funnel axis [m]."""
+    """Depth from mouth to throat (the back stop) along the funnel axis [m]."""
+    throat_length_m: float = Field(0.025, ge=0)
+    """Length of the cylindrical bore (throat radius) ending at the back stop, part of
+    ``length_m``; it centres the probe within the clearance once seated [m]."""
     mouth_setback_m: float = Field(0.24, ge=-1.0, le=2.0)
     """Panel-frame x of the mouth plane: how far the mouths sit behind the target surface [m]."""
     wall_segments: int = Field(16, ge=8, le=64)
@@ -81,7 +84,16 @@ class FunnelGeometryConfig(StrictModel):
     def half_angle_rad(self, probe_radius_m: float) -> float:
         """Half-angle of the cone wall to the funnel axis [rad]."""
         throat = probe_radius_m + self.throat_clearance_m
-        return math.atan2(self.mouth_radius_m - throat, self.length_m)
+        return math.atan2(self.mouth_radius_m - throat, self.length_m - self.throat_length_m)
+
+    @model_validator(mode="after")
+    def _bore_inside(self) -> FunnelGeometryConfig:
+        if self.throat_length_m >= self.length_m:
+            raise ValueError(
+                f"panel.funnel_geometry.throat_length_m ({self.throat_length_m}) must be shorter "
+                f"than length_m ({self.length_m}): the cone needs some length"
+            )
+        return self
 
 
 class TargetConfig(StrictModel):

@@ -1,0 +1,112 @@
+"""Passive accommodation in MuJoCo: probes pushed with 40 N seat in the capsule funnels from
+inside the capture range and do not from outside it (paper §3, §6; REFERENCE §3).
+
+The vehicle starts at the 0.7 m pre-docking point, its probe tips displaced in the mouth plane
+by a fraction of the mouth radius (every tip by the same amount) and yawed 1 deg about the
+tips' centroid; then only a constant 40 N surge force acts (no controller). Neutral buoyancy
+and the CG below the CB keep depth, roll and pitch.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from iauv_toolbox.config import Config
+from iauv_toolbox.geometry.layout import docked_distance_m, panel_frame, pose_in_front
+from iauv_toolbox.geometry.rotations import rot_z
+from iauv_toolbox.types import BodyWrench, NedPose
+from sim import Simulator
+
+PUSH_N = 40.0
+SETTLE_S = 6.0  # seating took < 3.5 s in every case measured
+
+
+@pytest.fixture(scope="module")
+def cfg() -> Config:
+    return Config()
+
+
+@pytest.fixture(scope="module")
+def sim(cfg: Config) -> Iterator[Simulator]:
+    s = Simulator(cfg, seed=0, camera=False)
+    yield s
+    s.close()
+
+
+def tip_offset_pose(cfg: Config, offset_yz_m: tuple[float, float], yaw_error_deg: float) -> NedPose:
+    """Pre-docking pose with the probe tips' centroid moved by ``offset_yz_m`` (panel y, z)
+    and the vehicle yawed by ``yaw_error_deg`` about that centroid."""
+    _, Rp = panel_frame(cfg.panel)
+    pv, yaw = pose_in_front(cfg.panel, cfg.mission.predock_distance_m)
+    c = np.mean([p.tip_m for p in cfg.vehicle.probes], axis=0)
+    psi = math.radians(yaw_error_deg)
+    p = pv + rot_z(yaw) @ c - rot_z(yaw + psi) @ c
+    p = p + offset_yz_m[0] * Rp[:, 1] + offset_yz_m[1] * Rp[:, 2]
+    return NedPose(*(float(v) for v in p), 0.0, 0.0, yaw + psi)
+
+
+def push(sim: Simulator, pose: NedPose, duration_s: float = SETTLE_S) -> None:
+    sim.reset(pose)
+    sim.set_external_wrench(BodyWrench(x_n=PUSH_N))
+    sim.advance(duration_s)
+
+
+@pytest.mark.parametrize(
+    "direction",
+    [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)],
+    ids=["stbd", "port", "down", "up"],
+)
+def test_probes_seat_from_0p8_mouth_radius_offset_and_1deg_yaw(
+    sim: Simulator, cfg: Config, direction: tuple[float, float]
+) -> None:
+    """All three tips end within 1 cm of their throats (axial and radial) in 6 s."""
+    r = 0.8 * cfg.panel.funnel_geometry.mouth_radius_m
+    push(sim, tip_offset_pose(cfg, (r * direction[0], r * direction[1]), 1.0))
+    rep = sim.contact_report()
+    assert rep.all_seated, [(p.probe, p.axial_offset_m, p.radial_offset_m) for p in rep.probes]
+    assert rep.probes_in_funnel_contact == 3
+    assert not rep.hull_collision and rep.collision_events == 0
+
+
+def test_probes_do_not_seat_from_1p2_mouth_radius_offset(sim: Simulator, cfg: Config) -> None:
+    """1.2 x mouth radius (downwards: the only direction in which the hulls clear the
+    pedestal at that offset): the rims deflect the tips outward, no probe seats
+    (every tip stays > 5 cm off its funnel axis)."""
+    r = 1.2 * cfg.panel.funnel_geometry.mouth_radius_m
+    push(sim, tip_offset_pose(cfg, (0.0, r), 1.0))
+    rep = sim.contact_report()
+    assert not any(p.seated for p in rep.probes)
+    assert all(p.radial_offset_m > 0.05 for p in rep.probes)
+    assert rep.probes_in_funnel_contact == 0
+
+
+def test_seated_vehicle_sits_at_docked_distance_within_5mm_and_panel_yaw_within_0p2deg(
+    sim: Simulator, cfg: Config
+) -> None:
+    """The funnels remove the 1 deg yaw error and stop the vehicle at the layout's docked
+    distance (0.56 m centre-to-target)."""
+    r = 0.5 * cfg.panel.funnel_geometry.mouth_radius_m
+    push(sim, tip_offset_pose(cfg, (r, 0.0), 1.0))
+    st = sim.true_state()
+    p0, Rp = panel_frame(cfg.panel)
+    rel = Rp.T @ (st.pose.position - p0)
+    assert -rel[0] == pytest.approx(docked_distance_m(cfg.vehicle, cfg.panel), abs=0.005)
+    assert math.degrees(abs(st.pose.yaw_rad - math.radians(cfg.panel.pose.yaw_deg))) < 0.2
+
+
+def test_seated_probes_stay_seated_against_a_10N_lateral_push(sim: Simulator, cfg: Config) -> None:
+    """Docked with 40 N forward and no yaw control, a 10 N sway force at the CG does not
+    unseat the probes (tips stay within the 1 cm seat tolerance for 3 s).
+
+    (A sway force F at the CG makes a yaw moment of about 0.9 F about the tips that only the
+    push can balance, through the port/starboard back stops 0.5 m off the centre line: with
+    40 N that is about 20 N; the mission also holds yaw, this test does not.)
+    """
+    push(sim, tip_offset_pose(cfg, (0.0, 0.0), 0.0), 3.0)
+    sim.set_external_wrench(BodyWrench(x_n=PUSH_N, y_n=10.0))
+    sim.advance(sim.clock_s() + 3.0)
+    assert sim.contact_report().all_seated
