@@ -56,16 +56,24 @@ class MatchingConfig(StrictModel):
 
     ratio: float = Field(0.8, gt=0.0, le=1.0)
     """Lowe ratio test: best / second-best Hamming distance must be below this [-]."""
+    same_place_tol_m: float = Field(0.004, ge=0.0)
+    """Two best candidates closer than this on the target are one corner at two template
+    scales, not an ambiguity: the ratio test lets such a match pass [m]."""
+    same_place_max_distance: int = Field(48, ge=0, le=256)
+    """... but only when the best Hamming distance is at most this (out of 256 bits) [-]."""
     min_matches: int = Field(15, ge=4)
     """Minimum matched keypoints (after the ratio test) for a detection (paper §4.1) [-]."""
     min_inliers: int = Field(12, ge=4)
     """Minimum RANSAC homography inliers [-]."""
-    min_inlier_ratio: float = Field(0.25, gt=0.0, le=1.0)
+    min_inlier_ratio: float = Field(0.15, gt=0.0, le=1.0)
     """Minimum fraction of matches that are homography inliers [-]."""
     ransac_threshold_px: float = Field(3.0, gt=0.0)
     """RANSAC reprojection threshold [px]."""
     ransac_max_iters: int = Field(2000, ge=10)
     """RANSAC iteration cap [-]."""
+    ransac_seed: int = Field(0, ge=-1)
+    """Seed OpenCV's RNG before each RANSAC so an image always gives the same answer
+    (-1: leave OpenCV's process-wide RNG alone) [-]."""
     ransac_confidence: float = Field(0.995, gt=0.0, lt=1.0)
     """RANSAC confidence [-]."""
 
@@ -82,6 +90,8 @@ class ZoomConfig(StrictModel):
     """First-pass homography inliers needed to locate the region [-]."""
     max_region_px: int = Field(220, ge=32)
     """Only regions (target box plus margin) up to this size are zoomed [px]."""
+    min_region_px: int = Field(80, ge=16)
+    """The box around the target (before the margin) is grown to at least this size [px]."""
     margin: float = Field(0.4, ge=0.0, le=2.0)
     """Margin added around the projected target, as a fraction of its size [-]."""
     features: int = Field(500, ge=50)
@@ -145,20 +155,28 @@ class PlausibilityConfig(StrictModel):
 class CovarianceConfig(StrictModel):
     """Measurement covariance handed to the EKF.
 
-    First-order model: Sigma_cam = (k * sigma_px)^2 (J^T J)^-1, with J the Jacobian of the
-    inlier reprojections with respect to the camera-frame pose (rotation vector,
-    translation), sigma_px the inliers' RMS reprojection residual (floored), and k the
-    ratio of the refined pose's error to what features alone would give. It grows with
-    range (smaller target, flatter Jacobian), with fewer inliers and with worse residuals.
-    It is mapped to the body frame ``[position, rpy]`` by the pose Jacobian, and a floor
-    (calibration, refraction, texture-mapping errors) is added.
+    First-order model in the camera frame, two terms:
+
+    * random: ``(k sigma_px)^2 (J^T J)^-1`` with J the Jacobian of the inlier reprojections
+      with respect to the pose (rotation vector, translation), sigma_px the inliers' RMS
+      residual (floored) and k the ratio of the refined pose's error to what the features
+      alone would give; it shrinks with the number and spread of inliers;
+    * systematic: ``sigma_sys^2 (J_c^T J_c)^-1`` with J_c that of the four target corners: an
+      error of the whole outline that does not average out over keypoints (blur, texture
+      filtering, haze, calibration); it grows with range squared in depth.
+
+    Both grow with range (a smaller target) and fewer inliers. The sum is mapped to the body
+    frame ``[position, rpy]`` by the pose Jacobian and a floor is added.
+    ``tests/perception`` checks the model against the errors on rendered frames (NEES).
     """
 
     pixel_sigma_floor_px: float = Field(0.5, gt=0.0)
     """Lower bound on the per-keypoint pixel noise [px]."""
     refined_scale: float = Field(0.5, gt=0.0)
     """k when the ECC refinement was applied [-] (features alone: 1)."""
-    position_floor_m: float = Field(0.003, ge=0.0)
+    systematic_px: float = Field(0.4, ge=0.0)
+    """sigma_sys: correlated pixel error of the target outline [px]."""
+    position_floor_m: float = Field(0.002, ge=0.0)
     """Standard deviation added to each position axis [m]."""
     angle_floor_deg: float = Field(0.1, ge=0.0)
     """Standard deviation added to each angle [deg]."""

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import cv2
@@ -99,6 +100,30 @@ class DetectionDebug:
     @property
     def n_inliers(self) -> int:
         return int(self.inlier_mask.sum())
+
+
+def ratio_test(
+    knn: Sequence[Sequence[cv2.DMatch]],
+    template_points_m: FloatArray,
+    ratio: float,
+    same_place_tol_m: float,
+    same_place_max_distance: float,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Lowe's ratio test on k = 2 matches, scale-pyramid aware.
+
+    A match passes when ``best < ratio * second``, or when both candidates are the same spot of
+    the target (within ``same_place_tol_m``) and the best is a close match (Hamming distance
+    <= ``same_place_max_distance``): the template holds each corner at several scales, and two
+    scales of one corner are not an ambiguity. Returns (query, train) indices.
+    """
+    pairs = [p for p in knn if len(p) == 2]
+    if not pairs:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    a = np.array([(p[0].queryIdx, p[0].trainIdx, p[1].trainIdx) for p in pairs], np.int64)
+    d = np.array([(p[0].distance, p[1].distance) for p in pairs], np.float64)
+    gap = np.linalg.norm(template_points_m[a[:, 1]] - template_points_m[a[:, 2]], axis=1)
+    ok = (d[:, 0] < ratio * d[:, 1]) | ((gap < same_place_tol_m) & (d[:, 0] <= same_place_max_distance))
+    return a[ok, 0], a[ok, 1]
 
 
 def _visible_fraction(quad_px: FloatArray, image_size: tuple[int, int]) -> float:
@@ -247,7 +272,7 @@ class PanelDetector:
         if n_in < m.min_inliers or n_in < m.min_inlier_ratio * len(uv):
             # a far target: look again at the region the weak homography points at
             first = (dbg.matched_image_px, dbg.matched_template_px, dbg.inlier_mask)
-            zoomed = self._zoom(gray, H, n_in, dbg) if cfg.zoom.enabled else None
+            zoomed = self._zoom(gray, H, uv[inl], dbg) if cfg.zoom.enabled else None
             if zoomed is None:
                 dbg.matched_image_px, dbg.matched_template_px, dbg.inlier_mask = first
                 self._reject(
@@ -324,6 +349,10 @@ class PanelDetector:
         c = cfg.covariance
         sigma = max(c.pixel_sigma_floor_px, rms) * (c.refined_scale if refined else 1.0)
         cov = pz.camera_pose_covariance(K, rvec, tvec, obj[inl], sigma)
+        if c.systematic_px > 0:
+            cov = cov + pz.camera_pose_covariance(
+                K, rvec, tvec, tpl.corners_panel_m(), c.systematic_px
+            )
         self.n_detections += 1
         return CameraPanelPose(
             rvec=rvec,
@@ -365,12 +394,13 @@ class PanelDetector:
             if record:
                 self._reject(f"only {len(kps)} keypoints in the image", "few_keypoints")
             return "few keypoints"
-        knn = self._matcher.knnMatch(desc, tpl.descriptors, k=2)
-        q_idx, t_idx = [], []
-        for pair in knn:
-            if len(pair) == 2 and pair[0].distance < m.ratio * pair[1].distance:
-                q_idx.append(pair[0].queryIdx)
-                t_idx.append(pair[0].trainIdx)
+        q_idx, t_idx = ratio_test(
+            self._matcher.knnMatch(desc, tpl.descriptors, k=2),
+            tpl.points_panel_m,
+            m.ratio,
+            m.same_place_tol_m,
+            m.same_place_max_distance,
+        )
         uv = uv_all[q_idx].reshape(-1, 2)
         obj = tpl.points_panel_m[t_idx].reshape(-1, 3)
         dbg.matched_image_px = uv
@@ -380,6 +410,8 @@ class PanelDetector:
             if record:
                 self._reject(f"{len(uv)} matches < min_matches {m.min_matches}", "few_matches")
             return "few matches"
+        if m.ransac_seed >= 0:
+            cv2.setRNGSeed(m.ransac_seed)  # the same image gives the same answer
         H, mask = cv2.findHomography(
             obj[:, 1:],
             uv,
@@ -397,20 +429,29 @@ class PanelDetector:
         return np.asarray(H, np.float64), obj, uv, inl
 
     def _zoom(
-        self, gray: NDArray[np.uint8], H: FloatArray, n_inliers: int, dbg: DetectionDebug
+        self,
+        gray: NDArray[np.uint8],
+        H: FloatArray,
+        inlier_px: FloatArray,
+        dbg: DetectionDebug,
     ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]] | None:
-        """Second pass on the enlarged region where a weak first homography puts the target."""
+        """Second pass on the enlarged region where a weak first fit puts the target.
+
+        The region is the projected target when the weak homography gives a convex quad,
+        else the box around its inliers (grown to at least ``zoom.min_region_px``).
+        """
         z, m = self.cfg.zoom, self.cfg.matching
-        if n_inliers < z.min_inliers:
+        if len(inlier_px) < z.min_inliers:
             return None
         corners = self.template.corners_panel_m()[:, 1:]
         w_h = (H @ np.column_stack([corners, np.ones(4)]).T)[2]
-        if not np.all(w_h > 0):
-            return None
         quad = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
-        if not pz.quad_is_convex(quad):
-            return None
-        lo, hi = quad.min(axis=0), quad.max(axis=0)
+        if np.all(w_h > 0) and pz.quad_is_convex(quad):
+            lo, hi = quad.min(axis=0), quad.max(axis=0)
+        else:
+            lo, hi = inlier_px.min(axis=0), inlier_px.max(axis=0)
+        c, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.5 * z.min_region_px)
+        lo, hi = c - half, c + half
         pad = z.margin * (hi - lo)
         h_img, w_img = gray.shape
         x0, y0 = (max(0, int(v)) for v in np.floor(lo - pad))

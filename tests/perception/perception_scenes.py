@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -181,3 +182,77 @@ def negative_views(scene: Scene, cfg) -> list[View]:
         if 0.05 <= visible_fraction(v, cfg) <= 0.6:
             out.append(v)
     return out
+
+
+def make_unseen_template(width_px: int = 600, height_px: int = 600, seed: int = 123) -> np.ndarray:
+    """A target the detector has never seen: ``tools/make_target.py`` with another seed and
+    shape (RGB uint8)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "tools" / "make_target.py"
+    spec = importlib.util.spec_from_file_location("make_target_tool", path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return np.asarray(mod.make_target(width_px, height_px, seed)[:, :, ::-1], dtype=np.uint8)
+
+
+def photo_like(
+    template_rgb: np.ndarray,
+    width_m: float,
+    K: np.ndarray,
+    R_cam_panel: np.ndarray,
+    t_cam_panel_m: np.ndarray,
+    size: tuple[int, int],
+    seed: int = 0,
+) -> np.ndarray:
+    """A photo-like view: cluttered background, blur, noise, reduced contrast, a brightness
+    gradient and JPEG compression (RGB uint8)."""
+    import cv2
+
+    from iauv_toolbox.perception.synthetic import warp_template
+
+    rng = np.random.default_rng(seed)
+    w, h = size
+    bg = rng.integers(60, 200, (h // 8, w // 8, 3)).astype(np.uint8)
+    bg = cv2.resize(bg, (w, h), interpolation=cv2.INTER_CUBIC)
+    for _ in range(40):  # clutter with corners of its own
+        c = tuple(int(v) for v in rng.integers(0, 255, 3))
+        x, y = int(rng.integers(0, w)), int(rng.integers(0, h))
+        cv2.rectangle(
+            bg, (x, y), (x + int(rng.integers(5, 60)), y + int(rng.integers(5, 60))), c, -1
+        )
+    height_m = width_m * template_rgb.shape[0] / template_rgb.shape[1]
+    img = warp_template(
+        template_rgb,
+        width_m,
+        height_m,
+        K,
+        R_cam_panel,
+        t_cam_panel_m,
+        size,
+        bg,
+        rng,
+        blur_sigma_px=0.8,
+        noise_sigma=4.0,
+        contrast=0.8,
+    ).astype(np.float64)
+    img *= np.linspace(0.8, 1.15, w)[None, :, None]  # uneven lighting
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    ok, jpg = cv2.imencode(".jpg", img[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 85])
+    assert ok
+    return np.asarray(cv2.imdecode(jpg, cv2.IMREAD_COLOR)[:, :, ::-1], dtype=np.uint8)
+
+
+def png_header_only(path: Path, width: int, height: int) -> None:
+    """A PNG whose header claims ``width`` x ``height`` but carries no pixel data."""
+
+    import struct
+    import zlib
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IEND", b""))
