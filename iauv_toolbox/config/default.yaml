@@ -165,8 +165,11 @@ panel:
     mouth_radius_m: 0.08
     # Throat inner radius minus probe radius [m] (must be <= 5 mm).
     throat_clearance_m: 0.004
-    # Depth from mouth to throat along the funnel axis [m].
+    # Depth from mouth to throat (the back stop) along the funnel axis [m].
     length_m: 0.1
+    # Length of the cylindrical bore (throat radius) ending at the back stop, part of
+    # ``length_m``; it centres the probe within the clearance once seated [m].
+    throat_length_m: 0.025
     # Panel-frame x of the mouth plane: how far the mouths sit behind the target surface [m].
     mouth_setback_m: 0.24
     # Number of capsules around the cone [-].
@@ -175,6 +178,11 @@ panel:
     wall_thickness_m: 0.008
     # Coulomb friction coefficient probe-funnel [-]; seating needs friction < cot(wall angle).
     friction: 0.5
+    # A probe counts as seated when its tip is within this distance of its throat, along the
+    # funnel axis [m].
+    seat_axial_tolerance_m: 0.01
+    # ... and within this distance of the funnel axis [m].
+    seat_radial_tolerance_m: 0.01
   structure:
     # Thickness of the plate the funnels and pedestal are fixed to [m].
     back_plate_thickness_m: 0.04
@@ -187,23 +195,715 @@ panel:
     # Build legs from the back plate to the tank floor.
     legs_to_floor: true
 # Navigation sensors (the simulator's models and the estimator's noise assumptions).
-sensors: {}
+sensors:
+  # Attitude and heading reference system.
+  ahrs:
+    # Output rate [Hz] (REFERENCE §2: 20 Hz).
+    rate_hz: 20.0
+    # White noise on roll and pitch [deg] (datasheets: 0.1-0.2 deg).
+    roll_pitch_noise_std_deg: 0.1
+    # White noise on heading [deg] (datasheets: 0.5-1 deg).
+    heading_noise_std_deg: 0.5
+    # Stationary std of the slowly varying heading bias (first-order Gauss-Markov) [deg].
+    heading_bias_std_deg: 0.5
+    # Correlation time of the heading bias [s].
+    heading_bias_time_constant_s: 300.0
+    # White noise on each body angular rate [deg/s].
+    rate_noise_std_deg_s: 0.2
+    # Constant gyro bias per axis, drawn per run [deg/s].
+    rate_bias_std_deg_s: 0.05
+    # Probability that a reading is lost [-].
+    dropout_probability: 0.0
+  # Doppler velocity log (mount position: vehicle.dvl_position_m).
+  dvl:
+    # Ping rate [Hz] (REFERENCE §2: 5 Hz).
+    rate_hz: 5.0
+    # White noise per body axis [m/s] (single-ping precision at low speed ~1 cm/s).
+    velocity_noise_std_m_s: 0.01
+    # Std of the per-run scale-factor error (long-term accuracy ~0.4-0.7 %) [-].
+    scale_factor_std: 0.004
+    # Probability that a ping gives no reading (lost bottom lock, bubbles) [-].
+    dropout_probability: 0.03
+    # Below this altitude over the floor there is no bottom lock (reading invalid) [m].
+    min_altitude_m: 0.5
+    # Above this altitude there is no bottom lock [m].
+    max_altitude_m: 80.0
+  # Pressure / depth sensor.
+  depth:
+    # Output rate [Hz] (REFERENCE §2: 5-10 Hz).
+    rate_hz: 10.0
+    # White noise [m] (datasheets ~1-2 cm for a 300 m range sensor).
+    noise_std_m: 0.015
+    # Std of the per-run offset (zero error, atmospheric pressure) [m].
+    offset_std_m: 0.01
+    # Probability that a reading is lost [-].
+    dropout_probability: 0.0
+  # GPS (surface only).
+  gps:
+    # Fix rate [Hz].
+    rate_hz: 1.0
+    # Horizontal white noise per axis [m] (REFERENCE §2: ~0.5 m).
+    noise_std_m: 0.5
+    # Fixes are produced only while the vehicle centre is shallower than this [m].
+    max_depth_m: 0.2
+    # Probability that a fix is lost while at the surface [-].
+    dropout_probability: 0.05
+  # USBL (off by default).
+  usbl:
+    # Produce USBL fixes (the paper's tank trials had none) [-].
+    enabled: false
+    # Fix rate [Hz].
+    rate_hz: 1.0
+    # Transceiver position in the tank's NED frame [m].
+    transceiver_ned_m: [0.5, 4.0, 0.5]
+    # Per-axis noise std as a fraction of slant range (REFERENCE §2: ~1 %) [-].
+    noise_fraction_of_range: 0.01
+    # Lower bound of the per-axis noise std at short range [m].
+    min_noise_std_m: 0.05
+    # Delay from the ping (stamp) to the fix being delivered [s].
+    latency_s: 0.5
+    # Probability that a fix is lost (multipath, tank walls) [-].
+    dropout_probability: 0.1
 # The MuJoCo simulator.
 sim:
+  # MuJoCo integration step (``implicitfast``) [s].
+  physics_step_s: 0.002
+  # Physics steps per control tick. Damping (except the linear rotational part, which
+  # MuJoCo integrates implicitly), buoyancy, weight, current, perturbation and external
+  # wrench are recomputed once per tick and held in between; sensors and contacts are
+  # polled once per tick; thruster lag is integrated by MuJoCo every step [-].
+  hydro_substeps: 5
+  # Buoyancy falls linearly from full to zero as the centre of buoyancy rises from
+  # this far below the surface to this far above it (a crude surfacing model) [m].
+  surface_transition_m: 0.3
+  # Coulomb friction of the vehicle's geoms; MuJoCo uses the larger coefficient of a
+  # contact pair, so keep it at or below the funnels' friction [-].
+  vehicle_friction: 0.3
+  # MuJoCo contact margin of the vehicle's geoms [m].
+  contact_margin_m: 0.0
+  # Water current.
+  current:
+    # Constant current velocity in NED [m/s].
+    constant_ned_m_s: [0.0, 0.0, 0.0]
+    # Stationary standard deviation of the random variation per NED axis [m/s].
+    variation_std_m_s: [0.01, 0.01, 0.0]
+    # Correlation time of the random variation [s].
+    variation_time_constant_s: 60.0
+  # The paper's perturbation thruster.
+  perturbation:
+    # Run the perturbation thruster (the paper ran half of its trials with it).
+    enabled: false
+    # Nozzle position in the panel frame [m] (beside the space in front of the panel).
+    position_panel_m: [-0.7, -2.5, 0.0]
+    # Direction of the jet in the panel frame (normalised on use) [-].
+    direction_panel: [0.0, 1.0, 0.0]
+    # Maximum forward thrust of the perturbation thruster [kgf] (MCT 1: 14 kgf).
+    max_thrust_kgf: 14.0
+    # Lower bound of the random setpoint, fraction of max thrust [-].
+    setpoint_min: 0.3
+    # Upper bound of the random setpoint, fraction of max thrust [-].
+    setpoint_max: 0.7
+    # Time between setpoint redraws [s].
+    redraw_period_s: 20.0
+    # First-order time constant of the jet at the vehicle following a setpoint change
+    # (propeller spin-up and jet development) [s].
+    response_time_s: 2.0
+    # Diameter of the thruster's duct (jet exit) [m].
+    nozzle_diameter_m: 0.15
+    # Round-jet centre-line decay constant B in U_c = B U_0 d / x [-] (about 5.8 measured).
+    decay_constant: 5.8
+    # Half-speed radius per unit distance along the jet [-] (about 0.094 measured).
+    spread_rate: 0.094
+    # Points per body axis (x, y, z) of the grid over the vehicle's bounding box at which the
+    # jet is sampled; their RMS speed enters the damping [-].
+    sample_grid: [5, 5, 5]
   # Water optics of the rendered camera.
-  optics: {}
+  optics:
+    # Image formation: ``beer_lambert`` (per-channel attenuation + veiling light from the
+    # depth buffer), ``mujoco_fog`` (MuJoCo's linear single-colour fog only, faster) or
+    # ``clear`` (no water effect, for debugging) [-].
+    model: beer_lambert
+    # Absorption coefficient per channel (R, G, B) [1/m]; pure water absorbs red strongly
+    # (about 0.35 /m at 650 nm, 0.05-0.07 /m at 450-550 nm, Pope & Fry 1997).
+    absorption_rgb_1_m: [0.35, 0.07, 0.05]
+    # Scattering coefficient per channel at turbidity 1 (clean tank water) [1/m].
+    scattering_rgb_1_m: [0.1, 0.09, 0.1]
+    # Multiplier of the scattering coefficient: 1 = clean tank, 5-10 = murky harbour [-].
+    turbidity: 1.0
+    # Colour of the water itself far away (backscatter / background), linear 0-1 [-].
+    veiling_light_rgb: [0.03, 0.22, 0.27]
+    # Contrast ratio that defines the visible range r_vis = -ln(contrast) / beta (green) [-];
+    # used for MuJoCo's fog end and for the far clipping distance.
+    visibility_contrast: 0.02
+    # Far clipping distance of the camera [m]; beyond it only veiling light is seen.
+    far_clip_m: 30.0
+    # Near clipping distance of the camera [m].
+    near_clip_m: 0.02
+    # Std of additive Gaussian sensor noise per pixel and channel [8-bit counts].
+    pixel_noise_std: 1.5
+    # Ambient light intensity of the scene (daylight diffused through the water) [-].
+    ambient_light: 0.35
+    # Diffuse intensity of MuJoCo's headlight at the camera (the vehicle's lamps) [-].
+    headlight: 0.25
+    # Diffuse intensity of the light from the surface, straight down [-].
+    overhead_light: 0.6
+    # Render shadows; costs about 4x render time with software OpenGL [-].
+    shadows: false
+    # Slices of rendered capsules and cylinders (MuJoCo ``quality.numslices``); fewer is
+    # faster with software OpenGL, funnel capsules are a few pixels wide [-].
+    tessellation_slices: 12
 # EKF-SLAM.
-estimation: {}
+estimation:
+  # Spectral density q of the white acceleration noise of the constant-velocity model, body
+  # axes [m^2/s^3]. eq. (4) uses sigma_n^2 = q / dt so the noise added over a time span does not
+  # depend on how often the filter predicts.
+  acceleration_noise_psd: [0.01, 0.01, 0.01]
+  # Extra random walk on the NED position [m^2/s], beyond the paper's model: covers the
+  # dead-reckoning drift that DVL scale-factor error and AHRS heading bias cause and white
+  # velocity noise does not (0 = the paper's eq. 5 alone).
+  position_noise_psd: [0.0005, 0.0005, 0.0005]
+  # Standard deviation of the zero initial velocity, per axis [m/s].
+  initial_velocity_sigma_m_s: 0.2
+  # A GPS fix initialises the filter with a depth reading at most this old [s].
+  init_depth_max_age_s: 1.0
+  # Allow initialisation from a USBL fix (paper: when present and submerged).
+  init_from_usbl: true
+  # GPS horizontal noise, per axis [m].
+  gps_sigma_m: 0.5
+  # Pressure-depth noise [m].
+  depth_sigma_m: 0.02
+  # USBL noise floor, per axis [m].
+  usbl_sigma_m: 0.05
+  # USBL noise growth with slant range (added in quadrature to the floor) [-].
+  usbl_range_fraction: 0.01
+  # Where the USBL head is (for the slant range), NED [m].
+  usbl_transceiver_ned_m: [0.5, 4.0, 0.5]
+  # DVL velocity noise, per axis [m/s].
+  dvl_sigma_m_s: 0.01
+  # Uncertainty of the AHRS roll, pitch, yaw used as input, noise plus heading bias [rad].
+  # Propagated into the landmark updates (the paper takes the attitude as exact).
+  ahrs_attitude_sigma_rad: [0.005, 0.005, 0.02]
+  # AHRS angular-rate noise (enters the DVL lever-arm correction) [rad/s].
+  ahrs_rate_sigma_rad_s: 0.01
+  # No attitude for longer than this = stale AHRS: reported, DVL and landmark updates
+  # that need the attitude are skipped [s].
+  ahrs_timeout_s: 0.5
+  # Chi-square gates.
+  gates:
+    # GPS (x, y) gate, squared Mahalanobis distance [-] (2 dof).
+    gps: 30.0
+    # Depth (z) gate, squared Mahalanobis distance [-] (1 dof).
+    depth: 30.0
+    # USBL (x, y, z) gate, squared Mahalanobis distance [-] (3 dof).
+    usbl: 30.0
+    # DVL velocity gate, squared Mahalanobis distance [-] (3 dof).
+    dvl: 16.0
+    # Landmark (panel) gate, squared Mahalanobis distance [-] (6 dof).
+    landmark: 25.0
+    # Consistency gate between two sightings of a candidate landmark [-] (6 dof).
+    candidate: 25.0
+  # Landmark mapping.
+  landmarks:
+    # Consistent sightings needed before a new landmark enters the state. 1 = on the first
+    # sighting, as in the paper; more = candidate validation as the vehicle's own EKF does [-].
+    confirm_sightings: 1
+    # A candidate not re-sighted within this time is forgotten [s].
+    candidate_timeout_s: 5.0
+    # Landmarks the state may hold [-].
+    max_landmarks: 50
+    # Factor applied to the detector's covariance before use [-].
+    detection_covariance_scale: 1.0
+  # Late-measurement replay.
+  replay:
+    # A measurement up to this much older than the newest one is applied at its own stamp
+    # by restoring an earlier state and replaying; older ones are rejected as too late [s].
+    window_s: 3.0
+    # Spacing of the stored filter states replay restarts from [s].
+    snapshot_interval_s: 0.25
+    # Hard cap on buffered measurements (bounds memory whatever the rates) [-].
+    max_entries: 4000
+  # Absurd-reading limits.
+  sanity:
+    # Positions (GPS, USBL, depth) may lie this far outside the tank before being rejected [m].
+    bounds_margin_m: 2.0
+    # Depth limit used when no tank is given (TRITON's rating) [m].
+    max_depth_m: 500.0
+    # A GPS fix while the last depth reading is deeper than this is rejected [m].
+    gps_max_depth_m: 0.5
+    # DVL readings faster than this are rejected [m/s].
+    dvl_max_speed_m_s: 2.0
+    # AHRS angular rates above this (any axis) are rejected [rad/s].
+    ahrs_max_rate_rad_s: 3.0
+    # AHRS roll or pitch beyond this is rejected (the vehicle is passively stable) [rad].
+    ahrs_max_tilt_rad: 1.2
+    # Detections farther than this from the vehicle are rejected [m].
+    detection_max_range_m: 15.0
+    # A stamp this far ahead of the filter's time is rejected as a clock error [s].
+    max_time_jump_s: 60.0
+  # How many recent rejection messages ``stats`` keeps [-].
+  rejection_log_length: 100
 # The ORB panel detector.
-perception: {}
+perception:
+  # Identifier of the landmark the detections are of (EKF-SLAM landmark key).
+  landmark_id: panel
+  # ORB feature extraction.
+  orb:
+    # Maximum number of keypoints extracted from a camera image [-].
+    image_features: 800
+    # Maximum number of keypoints extracted from each template scale [-].
+    template_features_per_scale: 200
+    # Ratio between ORB pyramid levels [-].
+    scale_factor: 1.2
+    # ORB pyramid levels on the camera image [-].
+    image_levels: 3
+    # ORB pyramid levels on each template scale [-].
+    template_levels: 2
+    # ORB descriptor patch size (also the border left out) [px]; small patches keep keypoints
+    # on a target only ~60 px wide (4 m away).
+    patch_size_px: 15
+    # FAST corner threshold [grey levels].
+    fast_threshold: 7
+  # Template feature pyramid.
+  template:
+    # Template widths the features are computed at [px]. Together with the image pyramid they
+    # must cover the target's size in the image over the whole approach: ~60 px at 4 m to
+    # ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera.
+    widths_px: [800, 560, 400, 280, 200, 140, 100, 70]
+    # A template yielding fewer keypoints in total is rejected as featureless [-].
+    min_keypoints: 40
+  # Matching and homography.
+  matching:
+    # Lowe ratio test: best / second-best Hamming distance must be below this [-].
+    ratio: 0.8
+    # Two best candidates closer than this on the target are one corner at two template
+    # scales, not an ambiguity: the ratio test lets such a match pass [m].
+    same_place_tol_m: 0.004
+    # ... but only when the best Hamming distance is at most this (out of 256 bits) [-].
+    same_place_max_distance: 48
+    # Minimum matched keypoints (after the ratio test) for a detection (paper §4.1) [-].
+    min_matches: 15
+    # Minimum RANSAC homography inliers [-].
+    min_inliers: 12
+    # Minimum fraction of matches that are homography inliers [-].
+    min_inlier_ratio: 0.15
+    # RANSAC reprojection threshold [px].
+    ransac_threshold_px: 3.0
+    # RANSAC iteration cap [-].
+    ransac_max_iters: 2000
+    # Seed OpenCV's RNG before each RANSAC so an image always gives the same answer
+    # (-1: leave OpenCV's process-wide RNG alone) [-].
+    ransac_seed: 0
+    # RANSAC confidence [-].
+    ransac_confidence: 0.995
+  # Zoomed second pass for far targets.
+  zoom:
+    # Try the zoomed second pass.
+    enabled: true
+    # Enlargement of the region [-].
+    factor: 2.5
+    # First-pass homography inliers needed to locate the region [-].
+    min_inliers: 5
+    # Only regions (target box plus margin) up to this size are zoomed [px].
+    max_region_px: 220
+    # The box around the target (before the margin) is grown to at least this size [px].
+    min_region_px: 80
+    # Margin added around the projected target, as a fraction of its size [-].
+    margin: 0.4
+    # ORB keypoints extracted from the enlarged region [-].
+    features: 500
+  # Photometric refinement and verification.
+  refinement:
+    # Refine the feature homography with ECC (cv2.findTransformECC) before the final PnP.
+    enabled: true
+    # The template is resampled to its size in the image, at most this wide [px].
+    max_template_width_px: 160
+    # ... and at least this wide [px].
+    min_template_width_px: 48
+    # ECC iteration cap [-].
+    iterations: 30
+    # ECC convergence threshold on the warp increment [-].
+    epsilon: 0.0001
+    # ECC Gaussian pre-filter size (odd) [px].
+    gauss_filter_px: 3
+    # Reject the detection when the template and the warped image correlate less than this
+    # (zero-mean normalised correlation over the visible target) [-].
+    min_correlation: 0.55
+    # Reject when ECC moves any visible target corner farther than this from the feature
+    # solution (it converged elsewhere) [px].
+    max_corner_shift_px: 8.0
+    # Fraction of the target that must be inside the image for ECC to run [-].
+    min_visible_fraction: 0.25
+  # Degeneracy and plausibility checks.
+  plausibility:
+    # The projected target (whole quad) must cover at least this many pixels [px^2].
+    min_target_area_px: 1200.0
+    # Upper limit on the condition number of the (pixel-normalised) homography [-].
+    max_homography_condition: 10000000.0
+    # The homography inliers' convex hull must cover at least this fraction of the target's
+    # area (a pose from a small cluster of points is ill-conditioned) [-].
+    min_support_fraction: 0.04
+    # RMS reprojection error of the inliers under the final pose [px].
+    max_reprojection_rms_px: 2.5
+    # Nearest plausible camera-to-target distance [m].
+    min_range_m: 0.2
+    # Farthest plausible camera-to-target distance [m].
+    max_range_m: 8.0
+    # Largest angle between the viewing ray and the target normal (target facing the camera) [deg].
+    max_view_angle_deg: 65.0
+    # Largest roll or pitch of the panel relative to the vehicle body (the panel is upright and
+    # the vehicle passively stable) [deg]; only applied when detecting in the body frame.
+    max_relative_tilt_deg: 30.0
+  # Measurement covariance model.
+  covariance:
+    # Lower bound on the per-keypoint pixel noise [px].
+    pixel_sigma_floor_px: 0.5
+    # k when the ECC refinement was applied [-] (features alone: 1).
+    refined_scale: 0.5
+    # sigma_sys: correlated pixel error of the target outline [px].
+    systematic_px: 0.4
+    # Standard deviation added to each position axis [m].
+    position_floor_m: 0.002
+    # Standard deviation added to each angle [deg].
+    angle_floor_deg: 0.1
+  # Images larger than this are refused (``iauv detect`` on a huge file) [px].
+  max_image_pixels: 40000000
 # Controllers, guidance and allocation.
 control:
   # Controller back end: the paper's PID cascade or the CasADi MPC.
   backend: pid
+  # Rate at which the control loop calls the controller and commands the thrusters [Hz].
+  rate_hz: 20.0
+  # A time step longer than this (or negative) resets integrators and derivative memory [s].
+  max_dt_s: 0.2
+  # Pose PID (eq. 16-17): pose error in the yaw frame -> desired body velocity.
+  pose:
+    # Per-axis gains.
+    gains:
+      # Surge (body x; in the pose loop: x in the yaw frame).
+      surge:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 1.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 0.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 0.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+      # Sway (body y; in the pose loop: y in the yaw frame).
+      sway:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 1.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 0.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 0.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+      # Heave (body z; in the pose loop: depth).
+      heave:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 1.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 0.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 0.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+      # Yaw (in the pose loop: wrapped heading error; in the velocity loop: yaw rate).
+      yaw:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 1.5
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 0.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 0.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+    # Time constant of the first-order filter on a finite-differenced measurement rate [s]
+    # (unused where the measured rate is available, as for the pose loop).
+    derivative_filter_s: 0.1
+  # Velocity PID (eq. 18): velocity error -> body wrench (plus the feed-forward).
+  velocity:
+    # Per-axis gains.
+    gains:
+      # Surge (body x; in the pose loop: x in the yaw frame).
+      surge:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 500.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 2.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 100.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+      # Sway (body y; in the pose loop: y in the yaw frame).
+      sway:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 500.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 2.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 80.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+      # Heave (body z; in the pose loop: depth).
+      heave:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 500.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 2.0
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 100.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+      # Yaw (in the pose loop: wrapped heading error; in the velocity loop: yaw rate).
+      yaw:
+        # Proportional gain [loop output unit per error unit, see the module docstring].
+        kp: 200.0
+        # Integral time [s]; 0 disables the integral term.
+        ti_s: 0.5
+        # Derivative time [s] (the derivative acts on the measurement, not the error).
+        td_s: 0.0
+        # Bound on the magnitude of the integral term [loop output unit].
+        integral_limit: 25.0
+        # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+        tracking_time_s: null
+    # Time constant of the first-order filter on a finite-differenced measurement rate [s]
+    # (unused where the measured rate is available, as for the pose loop).
+    derivative_filter_s: 0.1
+  # Open-loop model feed-forward of the velocity loop.
+  feedforward:
+    # Add the feed-forward to the velocity PID output.
+    enabled: true
+    # ``damping``: A = 0, B = vehicle.damping_linear, C = vehicle.damping_quadratic (the model
+    # the simulator integrates); ``explicit``: the ``coefficients`` below.
+    source: damping
+    # Coefficients used only with ``source: explicit``.
+    coefficients:
+      # Surge [N].
+      surge:
+        # Constant term [N or N m].
+        a: 0.0
+        # Linear term [N s/m or N m s/rad].
+        b: 40.0
+        # Quadratic term [N s^2/m^2 or N m s^2/rad^2].
+        c: 163.0
+      # Sway [N].
+      sway:
+        # Constant term [N or N m].
+        a: 0.0
+        # Linear term [N s/m or N m s/rad].
+        b: 40.0
+        # Quadratic term [N s^2/m^2 or N m s^2/rad^2].
+        c: 600.0
+      # Heave [N].
+      heave:
+        # Constant term [N or N m].
+        a: 0.0
+        # Linear term [N s/m or N m s/rad].
+        b: 40.0
+        # Quadratic term [N s^2/m^2 or N m s^2/rad^2].
+        c: 600.0
+      # Yaw [N m].
+      yaw:
+        # Constant term [N or N m].
+        a: 0.0
+        # Linear term [N s/m or N m s/rad].
+        b: 10.0
+        # Quadratic term [N s^2/m^2 or N m s^2/rad^2].
+        c: 80.0
+    # Factor on the whole feed-forward [-] (1 = trust the model).
+    scale: 1.0
+    # Add the force that cancels ``vehicle.net_buoyancy_n`` (rotated into the body frame).
+    compensate_net_buoyancy: true
+  # Velocity and wrench limits.
+  limits:
+    # Which limit wins when guidance asks for more than ``vehicle.velocity_limits`` (e.g. LOS
+    # max_surge 0.6 m/s against a 0.5 m/s surge limit): ``vehicle`` clips the request to the
+    # vehicle limit; ``guidance`` lets the LOS max_surge through (the velocity loop then accepts
+    # surge up to that value).
+    precedence: vehicle
+    # Desired velocities are also bounded by this fraction of the steady velocity the max
+    # wrench can hold against the configured damping (e.g. yaw rate: 46 N m holds about
+    # 0.26 rad/s, below the 0.3 rad/s limit), so the velocity loop keeps authority to regulate [-].
+    achievable_velocity_fraction: 0.9
+    # The velocity loop's output is bounded by this fraction of the max wrench per axis that
+    # the allocation can produce from the thruster configuration [-].
+    wrench_fraction: 1.0
+  # Motion modes and arrival tolerances.
+  guidance:
+    # LOS pure pursuit.
+    los:
+      # Heading error above which surge is zero (eq. 20) [rad] (paper: 0.3).
+      angle_error_rad: 0.3
+      # Distance below which surge ramps down linearly (eq. 20) [m] (paper: 4).
+      approach_factor_m: 4.0
+      # Surge far from the waypoint and on course (eq. 20) [m/s] (paper: 0.6).
+      max_surge_m_s: 0.6
+      # LOS has arrived when the horizontal distance is below this [m] (and depth within
+      # ``guidance.arrival.down_m``); LOS leaves a larger final error than holonomic mode (§5).
+      arrival_radius_m: 0.5
+    # Arrival tolerances.
+    arrival:
+      # North error [m].
+      north_m: 0.05
+      # East error [m].
+      east_m: 0.05
+      # Depth error [m].
+      down_m: 0.05
+      # Heading error [deg].
+      yaw_deg: 2.0
+      # Arrived only when the translational speed is below this as well [m/s].
+      max_speed_m_s: 0.05
+  # Thruster allocation.
+  allocation:
+    # Wrench rows the pseudo-inverse solves for. M (pitch) is included with a zero request
+    # so the heave pair cancels the surge thrusters' pitch moment; K (roll) is unactuated.
+    allocated_axes: [x, y, z, m, n]
+    # When a thruster would saturate, axes are added in this order, each scaled down as far
+    # as needed (direction kept) so the thrusters stay within their limits; axes allocated but
+    # not listed follow in x, y, z, k, m, n order.
+    priority: [n, x, y, z]
   # The MPC back end.
-  mpc: {}
+  mpc:
+    # Prediction horizon in steps [-].
+    horizon_steps: 20
+    # Prediction step [s]; the controller may be called at another rate (the plan is shifted
+    # by the elapsed whole steps).
+    step_s: 0.1
+    # RK4 sub-steps per prediction step [-]. The yaw axis is stiff (I_z / damping is about
+    # 0.05 s), so one RK4 step of 0.1 s is at its stability limit; 2 keeps it accurate.
+    integrator_substeps: 2
+    # ``|v|`` in the quadratic damping is ``sqrt(v^2 + eps^2)``, smooth for the solver
+    # [m/s or rad/s].
+    abs_smoothing_m_s: 0.01
+    # Weight on the pose error in the yaw frame: along, across [1/m^2], depth [1/m^2],
+    # yaw [1/rad^2].
+    pose_weight: [200.0, 200.0, 300.0, 200.0]
+    # Weight on body velocity (towards zero) while holding a pose or an axis
+    # [s^2/m^2, s^2/m^2, s^2/m^2, s^2/rad^2].
+    velocity_weight: [20.0, 20.0, 20.0, 10.0]
+    # Weight on the body-velocity error of a velocity request
+    # [s^2/m^2, s^2/m^2, s^2/m^2, s^2/rad^2].
+    velocity_tracking_weight: [400.0, 400.0, 400.0, 400.0]
+    # Weight on each thruster's squared force [1/N^2].
+    effort_weight: 0.0001
+    # Weight on each thruster's squared force change between steps (the first one against
+    # the last applied force) [1/N^2].
+    effort_rate_weight: 0.002
+    # The last predicted state's pose and velocity weights are this times the stage ones [-].
+    terminal_weight_factor: 5.0
+    # Bound the predicted body velocity by ``vehicle.velocity_limits`` (relaxed to the current
+    # speed when the vehicle is already faster, so the problem stays feasible).
+    use_velocity_limits: true
+    # NLP solver: CasADi ``sqpmethod`` with the ``qrqp`` QP solver, or IPOPT (both use the
+    # Gauss-Newton Hessian of the least-squares cost).
+    solver: sqp_qrqp
+    # Iteration cap of the NLP solver [-]; bounds the effort per step deterministically.
+    # 0 forces every solve to fail (fault injection: the PID fallback runs).
+    max_iterations: 25
+    # Iteration cap of the QP sub-solver (``sqp_qrqp`` only) [-].
+    qp_max_iterations: 100
+    # Convergence tolerance of the NLP solver (primal and dual infeasibility) [-].
+    tolerance: 1.0e-06
+    # Stop a solve after ``wall_clock_budget_s`` of real time. Only for real boards: it makes
+    # results depend on machine load, so it is off in simulation (the iteration cap bounds the
+    # effort instead).
+    wall_clock_budget_enabled: false
+    # Real-time budget per solve when enabled [s].
+    wall_clock_budget_s: 0.05
+    # Online estimate of a constant body-frame disturbance.
+    disturbance_observer:
+      # Estimate the disturbance; when off the MPC assumes none (and keeps a steady error).
+      enabled: true
+      # Filter time constant per DoF [s] (surge, sway, heave, yaw); longer = less noise.
+      time_constant_s: [1.0, 1.0, 1.0, 1.0]
+      # Clamp on the estimate's magnitude per DoF [N, N, N, N m].
+      limit: [150.0, 150.0, 150.0, 40.0]
+      # A control interval longer than this skips the update (a pause, not a disturbance) [s].
+      max_dt_s: 0.5
+    # Testing aid: from this many steps on every solve is given an infeasible thrust demand
+    # (a body X force of ``fault_injection_force_n``), so the solver fails and the PID fallback
+    # runs. -1 = off.
+    fault_injection_after_steps: -1
+    # The infeasible body X force demanded by fault injection [N].
+    fault_injection_force_n: 10000.0
 # The docking mission.
 mission:
+  rough_fix:
+    # Horizontal distance between rough and true target position [m].
+    position_error_m: 1.5
+    # Standard deviation of the rough fix's depth error [m].
+    depth_error_m: 0.3
+    # Rough panel heading error, drawn uniformly in +-this [deg].
+    yaw_error_deg: 30.0
+  search:
+    # Distance of the search viewpoints from the rough target position [m].
+    standoff_m: 3.5
+    # Viewpoints: angles around the rough position, relative to its docking direction [deg].
+    bearing_offsets_deg: [0.0, 25.0, -25.0, 50.0, -50.0]
+    # At each viewpoint, also look this far left and right of the rough position [deg].
+    yaw_sweep_deg: 20.0
+    # Time spent at each look direction once reached [s].
+    dwell_s: 3.0
+    # Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-].
+    max_waypoints: 5
+  tolerances:
+    # Position tolerance at the 2 m approach / recovery waypoint [m].
+    approach_position_m: 0.15
+    # Yaw tolerance at the approach waypoint [deg].
+    approach_yaw_deg: 3.0
+    # Per-axis position tolerance at the 0.7 m pre-docking waypoint [m].
+    predock_position_m: 0.02
+    # Yaw tolerance at the pre-docking waypoint [deg].
+    predock_yaw_deg: 1.0
+    # Speed below which the vehicle counts as settled [m/s].
+    predock_speed_m_s: 0.02
+    # How long the pre-docking tolerances must hold before the push [s].
+    settle_s: 2.0
+  dock_detection:
+    # |measured centre-to-target distance - seated distance| must be below this [m].
+    seat_distance_tol_m: 0.02
+    # Measured lateral / vertical offset from the docking axis must be below this [m].
+    lateral_tol_m: 0.03
+    # Body speed (DVL-driven estimate) below which the vehicle counts as stopped [m/s].
+    still_speed_m_s: 0.02
+    # Seated conditions must hold this long before DOCKED [s].
+    settle_s: 2.0
+    # A push that has not seated by then is a jam: back off and retry [s].
+    push_timeout_s: 15.0
+    # Time to back off to the pre-docking waypoint after a jam, before re-homing [s].
+    backoff_s: 4.0
+    # Use the latest detection's range if it is at most this old, else the EKF estimate [s].
+    max_measurement_age_s: 1.0
+    # While holding, a measured distance this much above the seated one means the dock is lost [m].
+    unseat_distance_m: 0.04
+  # Speed of the moving set-point that carries the vehicle from 2.0 m to 0.7 m [m/s].
+  homing_speed_m_s: 0.12
+  # No detection for this long while homing: abort homing, return to the recovery waypoint [s].
+  detection_lost_s: 2.5
+  # Recoveries (lost detection or jam) allowed before ABORTED_RETRIES [-].
+  max_recoveries: 3
+  # How long to hold docked (fixed-base manipulation) before the mission ends [s].
+  hold_s: 60.0
+  # Mission time limit (TIMEOUT) [s].
+  timeout_s: 400.0
+  # Abort if the EKF has not initialised (depth + USBL/GPS) by then [s].
+  estimator_init_timeout_s: 10.0
   # Recovery / approach waypoint: centre-to-target distance in front of the panel [m] (§7: 2.0 m).
   approach_distance_m: 2.0
   # Pre-docking waypoint: probes almost touching the funnels [m] (§7: 0.7 m).
@@ -220,3 +920,46 @@ mission:
     min_visible_fraction_predock: 0.6
     # Minimum clearance between vehicle (hulls, frame) and structure, pre-docking and docked [m].
     clearance_m: 0.01
+# Loop rates and simulated trial starts.
+runtime:
+  # Rate of mission, guidance, controller and allocator [Hz].
+  control_rate_hz: 10.0
+  # Run the panel detector on every n-th camera frame [-].
+  detector_every_nth_frame: 1
+  # Random starts of simulated trials.
+  trial_start:
+    # Minimum distance of the vehicle's outline from the tank walls and floor [m].
+    wall_clearance_m: 1.0
+    # Minimum distance of the vehicle's outline from the docking structure [m].
+    structure_clearance_m: 1.0
+    # Radius of a circle around the vehicle centre containing hulls and probes [m].
+    vehicle_radius_m: 0.95
+    # Start depth range [m].
+    depth_range_m: [1.5, 3.8]
+  # Fault injection (all off by default).
+  faults:
+    camera_blackout:
+      # Inject the blackout.
+      enabled: false
+      # Mission phase whose first entry starts the blackout clock (a Phase value) [-].
+      phase: homing
+      # Delay from entering that phase to the start of the blackout [s].
+      after_s: 3.0
+      # Length of the blackout [s].
+      duration_s: 6.0
+    dvl_dropout:
+      # Inject the dropouts.
+      enabled: false
+      # Mean rate at which bursts start [1/s].
+      burst_rate_hz: 0.05
+      # Length of one burst [s].
+      burst_duration_s: 4.0
+    false_detections:
+      # Inject them.
+      enabled: false
+      # Mean rate of injected detections [1/s].
+      rate_hz: 0.2
+      # Size of their position error [m] (a random direction).
+      position_error_m: 1.0
+      # Size of their yaw error [deg] (random sign).
+      yaw_error_deg: 20.0

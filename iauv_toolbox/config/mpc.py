@@ -80,7 +80,7 @@ class MpcConfig(StrictModel):
     solver: MpcSolver = "sqp_qrqp"
     """NLP solver: CasADi ``sqpmethod`` with the ``qrqp`` QP solver, or IPOPT (both use the
     Gauss-Newton Hessian of the least-squares cost)."""
-    max_iterations: int = Field(10, ge=0, le=1000)
+    max_iterations: int = Field(25, ge=0, le=1000)
     """Iteration cap of the NLP solver [-]; bounds the effort per step deterministically.
     0 forces every solve to fail (fault injection: the PID fallback runs)."""
     qp_max_iterations: int = Field(100, ge=1, le=10000)

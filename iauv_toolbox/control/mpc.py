@@ -338,10 +338,11 @@ class MpcProblem:
         jr = ca.jacobian(rv, wv)
         lam_f = ca.SX.sym("lam_f")
         lam_g = ca.SX.sym("lam_g", self.ng)
+        h_gn = 2.0 * lam_f * ca.mtimes(jr.T, jr)
         hess = ca.Function(
             "nlp_hess_l",
             [wv, P, lam_f, lam_g],
-            [2.0 * lam_f * ca.mtimes(jr.T, jr)],
+            [h_gn if cfg.solver != "ipopt" else ca.triu(h_gn)],  # IPOPT takes the upper half
             ["x", "p", "lam_f", "lam_g"],
             ["hess_gamma_x_x"],
         )
@@ -360,11 +361,10 @@ class MpcProblem:
     def _make_solver(self, nlp: dict[str, ca.SX], hess: ca.Function) -> ca.Function:
         c = self.cfg
         opts: dict[str, Any] = {"hess_lag": hess, "error_on_fail": False}
+        self._stop: _WallClockStop | None = None
         if c.wall_clock_budget_enabled:
             self._stop = _WallClockStop(self.nx, self.ng, self.np_, c.wall_clock_budget_s)
             opts["iteration_callback"] = self._stop
-        else:
-            self._stop = None
         if c.solver == "sqp_qrqp":
             opts.update(
                 qpsol="qrqp",
@@ -441,10 +441,10 @@ class MpcProblem:
         )
         w = np.hstack([forces, states[1:]]).ravel()
         s = int(min(max(round(elapsed_s / self.h), 0), self.N))
-        lam_g = sol.lam_g.reshape(self.N, self._stage_g)
-        lam_g = np.vstack([lam_g[s:], np.repeat(lam_g[-1:], s, axis=0)]).ravel()
-        lam_x = sol.lam_x.reshape(self.N, self.stage)
-        lam_x = np.vstack([lam_x[s:], np.repeat(lam_x[-1:], s, axis=0)]).ravel()
+        lg = sol.lam_g.reshape(self.N, self._stage_g)
+        lam_g = np.vstack([lg[s:], np.repeat(lg[-1:], s, axis=0)]).ravel()
+        lx = sol.lam_x.reshape(self.N, self.stage)
+        lam_x = np.vstack([lx[s:], np.repeat(lx[-1:], s, axis=0)]).ravel()
         return w, np.concatenate([lam_g, lam_x])
 
     def solve(
@@ -716,7 +716,8 @@ class MpcController:
             self.fallback_count += 1
             key = reason.split(":")[0] if reason.startswith("solver error") else reason
             self.fallback_reasons[key] = self.fallback_reasons.get(key, 0) + 1
-            log.warning(
+            first = self.last is None or not self.last.used_fallback
+            (log.warning if first else log.debug)(
                 "MPC step at t=%.3f s fell back to PID (%s); %d of %d steps",
                 stamp,
                 reason,
@@ -730,6 +731,8 @@ class MpcController:
                 self._plan = None
         else:
             assert sol is not None
+            if self.last is not None and self.last.used_fallback:
+                log.info("MPC solves again at t=%.3f s after a PID fallback", stamp)
             forces = np.clip(forces, self.params.force_min_n, self.params.force_max_n)
             wrench = self.params.tam @ forces  # M is zero by constraint where allocated
             unallocated = [i for i in range(6) if i not in self.allocator.allocated_rows]

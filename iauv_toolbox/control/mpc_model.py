@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -220,10 +220,7 @@ def state_derivative_np(
     return np.concatenate([eta_dot, nu_dot])
 
 
-T = TypeVar("T")
-
-
-def rk4(fun: Callable[[T], T], x: T, h: float, substeps: int = 1) -> T:
+def rk4(fun: Callable[[Any], Any], x: Any, h: float, substeps: int = 1) -> Any:
     """Classic Runge-Kutta 4 of ``x_dot = fun(x)`` over ``h`` [s] in ``substeps`` equal steps.
 
     Works for numpy arrays and CasADi expressions alike (only ``+`` and ``*`` are used).
@@ -231,10 +228,10 @@ def rk4(fun: Callable[[T], T], x: T, h: float, substeps: int = 1) -> T:
     dt = h / substeps
     for _ in range(substeps):
         k1 = fun(x)
-        k2 = fun(x + (dt / 2) * k1)  # type: ignore[operator]
-        k3 = fun(x + (dt / 2) * k2)  # type: ignore[operator]
-        k4 = fun(x + dt * k3)  # type: ignore[operator]
-        x = x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)  # type: ignore[operator]
+        k2 = fun(x + (dt / 2) * k1)
+        k3 = fun(x + (dt / 2) * k2)
+        k4 = fun(x + dt * k3)
+        x = x + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
 
 

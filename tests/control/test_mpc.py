@@ -1,0 +1,141 @@
+"""MpcController on its own (no simulator): contract, constraints, fallback, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from iauv_toolbox.config import load_config
+from iauv_toolbox.control.allocation import Allocator
+from iauv_toolbox.control.cascade import PidCascadeController
+from iauv_toolbox.control.mpc import MpcController
+from iauv_toolbox.interfaces.controller import (
+    Controller,
+    ForceRequest,
+    VelocityRequest,
+    WaypointRequest,
+)
+from iauv_toolbox.types import BodyTwist, NedPose, VehicleState
+
+
+def _controller(mpc: dict | None = None) -> tuple[MpcController, Allocator]:
+    cfg = load_config(overrides={"control": {"backend": "mpc", "mpc": mpc or {}}})
+    alloc = Allocator(cfg.vehicle, cfg.control.allocation)
+    return MpcController(cfg, allocator=alloc), alloc
+
+
+def _state(t: float = 0.0, yaw: float = 0.0, u: float = 0.0) -> VehicleState:
+    return VehicleState(t, NedPose(8.0, 4.0, 2.5, 0.0, 0.0, yaw), BodyTwist(u_m_s=u))
+
+
+REQUESTS = [
+    pytest.param(WaypointRequest(10.0, 3.0, 3.5, 1.0), id="waypoint"),
+    pytest.param(VelocityRequest(u_m_s=0.4, hold_depth_m=3.0, hold_yaw_rad=0.2), id="velocity"),
+    pytest.param(ForceRequest(x_n=40.0, hold_depth_m=2.6, hold_yaw_rad=0.1), id="force"),
+]
+
+
+def test_mpc_satisfies_the_controller_protocol_as_mpc() -> None:
+    """Same contract as the PID back end: a Controller named "mpc"."""
+    ctrl, _ = _controller()
+    assert isinstance(ctrl, Controller) and ctrl.name == "mpc"
+
+
+@pytest.mark.parametrize("request_", REQUESTS)
+def test_allocator_reproduces_planned_forces_to_1e_6_n(request_) -> None:
+    """The returned wrench, through the shared allocator, gives back the plan's first thruster
+    forces (|diff| <= 1e-6 N): the plan is feasible, nothing is scaled down."""
+    ctrl, alloc = _controller()
+    for k in range(5):
+        wrench = ctrl.step(_state(0.05 * k), request_)
+        assert ctrl.last is not None and not ctrl.last.used_fallback, ctrl.last.reason
+        res = alloc.solve(wrench)
+        assert not res.saturated
+        assert np.max(np.abs(res.forces_n - ctrl.last.forces_n)) <= 1e-6
+
+
+@pytest.mark.parametrize("request_", REQUESTS)
+def test_planned_forces_and_velocities_within_limits_over_whole_horizon(request_) -> None:
+    """Every planned thruster force is within [-max_reverse, max_forward] and every predicted
+    body velocity within vehicle.velocity_limits (1e-6 tolerance)."""
+    ctrl, _ = _controller()
+    ctrl.step(_state(), request_)
+    sol = ctrl.last.solution
+    p = ctrl.params
+    assert np.all(sol.forces_n <= p.force_max_n + 1e-6)
+    assert np.all(sol.forces_n >= p.force_min_n - 1e-6)
+    assert np.all(np.abs(sol.states[1:, 4:8]) <= ctrl.velocity_limit + 1e-6)
+
+
+def test_force_request_plans_exactly_the_requested_x_force_and_zero_pitch_moment() -> None:
+    """ForceRequest(40 N): X of every planned stage is 40 N, Y 0 N and M 0 N m (1e-6)."""
+    ctrl, _ = _controller()
+    ctrl.step(_state(), ForceRequest(x_n=40.0, hold_depth_m=2.5, hold_yaw_rad=0.0))
+    tau = ctrl.params.tam @ ctrl.last.solution.forces_n.T
+    assert np.allclose(tau[0], 40.0, atol=1e-6)
+    assert np.allclose(tau[1], 0.0, atol=1e-6)
+    assert np.allclose(tau[4], 0.0, atol=1e-6)
+
+
+def test_iteration_cap_zero_falls_back_to_pid_every_step_and_counts() -> None:
+    """max_iterations = 0: every solve fails, the wrench is the PID cascade's (exactly), and
+    steps / fallback_count / fallback_fraction say so."""
+    ctrl, _ = _controller({"max_iterations": 0})
+    pid = PidCascadeController(ctrl.cfg, allocator=ctrl.allocator)
+    req = WaypointRequest(9.0, 4.0, 2.5, 0.0)
+    for k in range(4):
+        st = _state(0.05 * k)
+        assert ctrl.step(st, req) == pid.step(st, req)
+    assert (ctrl.steps, ctrl.fallback_count, ctrl.fallback_fraction) == (4, 4, 1.0)
+    assert ctrl.stats()["fallback_count"] == 4
+
+
+def test_fault_injection_makes_the_solver_fail_after_the_given_step() -> None:
+    """fault_injection_after_steps = 3: steps 0-2 are the MPC's, the rest fall back (an
+    infeasible 10 kN X demand), and no output is NaN."""
+    ctrl, _ = _controller({"fault_injection_after_steps": 3})
+    req = WaypointRequest(9.0, 4.0, 2.5, 0.0)
+    used = []
+    for k in range(6):
+        w = ctrl.step(_state(0.05 * k), req)
+        assert np.all(np.isfinite(w.as_array()))
+        used.append(ctrl.last.used_fallback)
+    assert used == [False, False, False, True, True, True]
+
+
+def test_non_finite_state_is_rejected_counted_and_survived() -> None:
+    """A NaN in the state raises ValueError naming the state; the next good step works."""
+    ctrl, _ = _controller()
+    bad = VehicleState(0.0, NedPose(float("nan"), 4.0, 2.5))
+    with pytest.raises(ValueError, match="state must be finite"):
+        ctrl.step(bad, WaypointRequest(9.0, 4.0, 2.5, 0.0))
+    assert ctrl.rejected_inputs == 1 and ctrl.steps == 0
+    ctrl.step(_state(), WaypointRequest(9.0, 4.0, 2.5, 0.0))
+    assert not ctrl.last.used_fallback
+
+
+def test_same_inputs_give_bit_identical_wrenches() -> None:
+    """Determinism (iteration cap, no wall clock): two controllers fed the same states produce
+    identical wrench sequences."""
+    a, _ = _controller()
+    b, _ = _controller()
+    req = WaypointRequest(9.0, 5.0, 3.0, 0.5)
+    for k in range(10):
+        st = _state(0.05 * k, yaw=0.01 * k, u=0.02 * k)
+        assert a.step(st, req) == b.step(st, req)
+
+
+def test_yaw_request_across_pi_turns_the_short_way() -> None:
+    """At yaw 3.0 rad asked for -3.0 rad (0.28 rad away across pi), the yaw moment is positive."""
+    ctrl, _ = _controller()
+    w = ctrl.step(_state(yaw=3.0), WaypointRequest(8.0, 4.0, 2.5, -3.0))
+    assert w.n_nm > 0.0
+
+
+def test_wall_clock_budget_when_enabled_stops_the_solver_and_falls_back() -> None:
+    """Real-board mode: a 10 us budget cannot hold a solve, so the solver is stopped and the
+    step is the PID's (the budget is off by default, so simulation stays deterministic)."""
+    assert not load_config().control.mpc.wall_clock_budget_enabled
+    ctrl, _ = _controller({"wall_clock_budget_enabled": True, "wall_clock_budget_s": 1e-5})
+    ctrl.step(_state(), WaypointRequest(9.0, 4.0, 2.5, 0.0))
+    assert ctrl.last.used_fallback and "User_Requested_Stop" in ctrl.last.reason
