@@ -152,3 +152,19 @@ def test_force_request_holds_40N_within_2N_on_the_panel_with_depth_2cm_and_yaw_1
     assert np.abs(tr.position[:, 2] - p[2]).max() <= 0.02
     yaw_err = np.degrees(np.abs(np.angle(np.exp(1j * (tr.rpy[:, 2] - yaw)))))
     assert yaw_err.max() <= 1.0, f"yaw error {yaw_err.max():.3f} deg"
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_force_request_seats_all_probes_without_hull_collision(
+    closed_loop: MakeLoop, backend: str
+) -> None:
+    """The 40 N push from the pre-docking pose ends with every probe seated at its throat
+    (the contact monitor's seated test) and no hull/frame collision event."""
+    loop = closed_loop(backend)
+    cfg = loop.cfg
+    p, yaw = pose_in_front(cfg.panel, cfg.mission.predock_distance_m)
+    loop.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
+    loop.run(ForceRequest(cfg.mission.push_force_n, float(p[2]), yaw), 10.0)
+    report = loop.sim.contact_report()
+    assert all(pr.seated for pr in report.probes), report.probes
+    assert report.collision_events == 0
