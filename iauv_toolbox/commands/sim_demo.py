@@ -221,7 +221,7 @@ def _plot(cfg: Any, a: Any, path: Path, seconds: float) -> None:
     ax[1, 1].legend(fontsize=8)
     for axis in (ax[0, 1], ax[1, 0], ax[1, 1]):
         axis.set_xlabel("time [s]")
-        for f, label, _ in DEMO_PATTERN:
+        for f, _label, _ in DEMO_PATTERN:
             axis.axvline(f * seconds, color="grey", lw=0.5, ls=":")
     fig.suptitle("iauv sim-demo: thrust patterns " + " / ".join(p[1] for p in DEMO_PATTERN))
     fig.savefig(path, dpi=110)
