@@ -290,7 +290,7 @@ class Simulator:
         self._collide_prev = True
         self._pert_force_body = np.zeros(6)
         z = np.zeros(6)
-        self._last_raw = (z, z, z, z, z, z)
+        self._last_raw: tuple[Any, ...] = (z, z, z, z, z, z)
         self._prev_nu_r: FloatArray | None = None
         self._water_ned = self.current.velocity_ned_m_s
         self._pending: list[tuple[float, int, Measurement]] = []
