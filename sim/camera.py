@@ -134,10 +134,11 @@ class CameraRenderer:
     one ``mujoco.Renderer`` wraps; colour and depth are read from the same pass (``mujoco.
     Renderer`` reads one of them per pass, which would double the cost of the water model).
 
-    The renderer owns the camera's intrinsics and mount: it writes ``fovy`` and, when the
-    camera sits on the ``vehicle`` body, its position and orientation from the configuration
-    into the model, so the image always matches ``CameraFrame.K`` and ``R_body_camera``. It
-    also sets the model's clipping and fog distances (MuJoCo scales those by the model extent).
+    The renderer owns the camera's intrinsics and mount: before every frame it writes ``fovy``
+    and, when the camera sits on the ``vehicle`` body, its position and orientation from the
+    configuration into the model, so the image always matches ``CameraFrame.K`` and
+    ``R_body_camera``. It also sets the model's clipping and fog distances
+    (:meth:`set_optics`; MuJoCo scales those by the model extent).
     """
 
     def __init__(
@@ -163,39 +164,20 @@ class CameraRenderer:
                 f"({cam.width_px} x {cam.height_px}): set <visual><global offwidth offheight>"
             )
         self._cam_id = int(cam_id)
-        pos, quat, fovy = camera_mount_mj(cam)
-        model.cam_fovy[cam_id] = fovy
+        self._mount = camera_mount_mj(cam)
         body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.cam_bodyid[cam_id]))
-        if body == VEHICLE_BODY:
-            model.cam_pos[cam_id] = pos
-            model.cam_quat[cam_id] = quat
+        self._on_vehicle = body == VEHICLE_BODY
+        self._apply_mount()
         self.K = camera_matrix(cam.hfov_deg, cam.width_px, cam.height_px)
         self.R_body_camera = camera_to_body_rotation(np.radians(cam.mount_rpy_deg))
         self.t_body_camera_m = np.asarray(cam.position_m, dtype=np.float64)
-        extent = float(model.stat.extent)
-        model.vis.map.znear = o.near_clip_m / extent
-        model.vis.map.zfar = o.far_clip_m / extent
-        model.vis.map.fogstart = 0.0
-        model.vis.map.fogend = o.visibility_m() / extent
-        model.vis.rgba.fog[:3] = o.veiling_light_rgb
-        model.vis.rgba.haze[:3] = o.veiling_light_rgb
-        # depth buffer -> metric depth (reverse-Z buffer, as mujoco.Renderer converts it)
-        n, f = o.near_clip_m, o.far_clip_m
-        c = -(f + n) / (f - n)
-        d = -2.0 * f * n / (f - n)
-        self._zc, self._zd = -0.5 * c - 0.5, -0.5 * d
         self._gl = mujoco.GLContext(cam.width_px, cam.height_px)
         self._gl.make_current()
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
         self._scene = mujoco.MjvScene(model, maxgeom=10000)
-        F = mujoco.mjtRndFlag
-        self._scene.flags[F.mjRND_SHADOW] = o.shadows
-        self._scene.flags[F.mjRND_REFLECTION] = False
-        self._scene.flags[F.mjRND_SKYBOX] = False  # the tank walls enclose the view
-        self._scene.flags[F.mjRND_HAZE] = False
-        self._scene.flags[F.mjRND_FOG] = o.model == "mujoco_fog"
+        self.set_optics(o)
         self._rect = mujoco.MjrRect(0, 0, cam.width_px, cam.height_px)
         self._mjcam = mujoco.MjvCamera()
         self._mjcam.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -204,20 +186,69 @@ class CameraRenderer:
         self._rgb = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
         self._depth = np.empty((cam.height_px, cam.width_px), dtype=np.float32)
         self._ray = ray_length_factor(self.K, cam.width_px, cam.height_px)
-        # sensor noise: a fixed bank of unit normals, cropped at a random offset per frame
-        pad = 32
-        self._noise = self._rng.standard_normal(
-            (cam.height_px + pad, cam.width_px + pad, 3), dtype=np.float32
-        )
-        self._pad = pad
+        self._pad = 32
+        self.reset(self._rng)
         self.frames_rendered = 0
         self._closed = False
 
+    def reset(self, rng: np.random.Generator) -> None:
+        """Re-seed the pixel noise (a new run)."""
+        self._rng = rng
+        # sensor noise: a fixed bank of unit normals, cropped at a random offset per frame
+        self._noise = rng.standard_normal(
+            (self.height_px + self._pad, self.width_px + self._pad, 3), dtype=np.float32
+        )
+
+    @property
+    def optics(self) -> WaterOpticsConfig:
+        """The water optics in use."""
+        return self._optics
+
+    def set_optics(self, optics: WaterOpticsConfig) -> None:
+        """Use other water optics (turbidity, attenuation, noise...) from the next frame on.
+
+        Writes the clipping and fog distances into the model (MuJoCo scales them by the
+        model extent) and the render flags into the scene.
+        """
+        o = optics
+        self._optics = o
+        m = self._model
+        extent = float(m.stat.extent)
+        m.vis.map.znear = o.near_clip_m / extent
+        m.vis.map.zfar = o.far_clip_m / extent
+        m.vis.map.fogstart = 0.0
+        m.vis.map.fogend = o.visibility_m() / extent
+        m.vis.rgba.fog[:3] = o.veiling_light_rgb
+        m.vis.rgba.haze[:3] = o.veiling_light_rgb
+        # the OpenGL context copied the fog settings when it was made
+        self._con.fogStart = float(m.vis.map.fogstart * extent)
+        self._con.fogEnd = float(m.vis.map.fogend * extent)
+        self._con.fogRGBA[:3] = o.veiling_light_rgb
+        # depth buffer -> metric depth (reverse-Z buffer, as mujoco.Renderer converts it)
+        n, f = o.near_clip_m, o.far_clip_m
+        c = -(f + n) / (f - n)
+        d = -2.0 * f * n / (f - n)
+        self._zc, self._zd = -0.5 * c - 0.5, -0.5 * d
+        F = mujoco.mjtRndFlag
+        self._scene.flags[F.mjRND_SHADOW] = o.shadows
+        self._scene.flags[F.mjRND_REFLECTION] = False
+        self._scene.flags[F.mjRND_SKYBOX] = False  # the tank walls enclose the view
+        self._scene.flags[F.mjRND_HAZE] = False
+        self._scene.flags[F.mjRND_FOG] = o.model == "mujoco_fog"
+
     # -- low level ---------------------------------------------------------------------------
+
+    def _apply_mount(self) -> None:
+        pos, quat, fovy = self._mount
+        self._model.cam_fovy[self._cam_id] = fovy
+        if self._on_vehicle:
+            self._model.cam_pos[self._cam_id] = pos
+            self._model.cam_quat[self._cam_id] = quat
 
     def _render_pass(self, data: mujoco.MjData, depth: bool, segment: bool = False) -> None:
         if self._closed:
             raise RuntimeError("CameraRenderer used after close()")
+        self._apply_mount()  # (another renderer on the same model may have changed it)
         # make the camera pose current for data.qpos (mj_step leaves kinematics one step old)
         mujoco.mj_kinematics(self._model, data)
         mujoco.mj_camlight(self._model, data)
