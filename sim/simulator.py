@@ -128,6 +128,11 @@ class Simulator:
         self._qadr = int(m.jnt_qposadr[jid])
         self._vadr = int(m.jnt_dofadr[jid])
 
+        # views into MjData (its arrays are never reallocated): no wrapper per access
+        self._qpos_view = self.data.qpos[self._qadr : self._qadr + 7]
+        self._qvel_view = self.data.qvel[self._vadr : self._vadr + 6]
+        self._xfrc_view = self.data.xfrc_applied[self._body]
+        self._state_cache: tuple[int, Any] = (-1, None)
         self._dt = float(m.opt.timestep)
         self._k = int(cfg.sim.hydro_substeps)
         self._tick_s = self._k * self._dt
@@ -260,6 +265,7 @@ class Simulator:
         d.qvel[w : w + 3] = F @ (R @ nu[:3])
         d.qvel[w + 3 : w + 6] = F @ nu[3:]
         mujoco.mj_forward(m, d)
+        self._state_cache = (-1, None)
 
         ss = np.random.SeedSequence(self.seed)
         s_current, s_pert, s_sensors, s_camera = ss.spawn(4)
@@ -288,6 +294,7 @@ class Simulator:
         self._clear_m = -math.inf  # forces a full broad-phase check at the first tick
         self._collide = True
         self._collide_prev = True
+        self.model.opt.disableflags &= ~self._contact_bit
         self._pert_force_body = np.zeros(6)
         z = np.zeros(6)
         self._last_raw: tuple[Any, ...] = (z, z, z, z, z, z)
@@ -446,9 +453,10 @@ class Simulator:
     # ---------------------------------------------------------------------------- internals
     def _state_floats(self) -> tuple[list[float], list[float], list[float]]:
         """(position NED, R body->NED row-major, body twist over ground) as plain floats."""
-        d, q, w = self.data, self._qadr, self._vadr
-        x, y, z, qw, qx, qy, qz = d.qpos[q : q + 7].tolist()
-        vx, vy, vz, wx, wy, wz = d.qvel[w : w + 6].tolist()
+        if self._state_cache[0] == self._step:
+            return self._state_cache[1]
+        x, y, z, qw, qx, qy, qz = self._qpos_view.tolist()
+        vx, vy, vz, wx, wy, wz = self._qvel_view.tolist()
         n = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         qw, qx, qy, qz = qw * n, qx * n, qy * n, qz * n
         # MuJoCo rotation of the quaternion, then F R F (flip the signs of row/col 1 and 2 once)
@@ -467,7 +475,9 @@ class Simulator:
         u = R[0] * vn + R[3] * ve + R[6] * vd
         v = R[1] * vn + R[4] * ve + R[7] * vd
         ww = R[2] * vn + R[5] * ve + R[8] * vd
-        return [x, -y, -z], R, [u, v, ww, wx, -wy, -wz]
+        out = ([x, -y, -z], R, [u, v, ww, wx, -wy, -wz])
+        self._state_cache = (self._step, out)
+        return out
 
     def _update_forces(self) -> None:
         """Recompute the held wrench at a tick start (see the module docstring)."""
@@ -513,7 +523,7 @@ class Simulator:
             self._prev_nu_r = nu_r
         # body wrench -> MuJoCo world: F R tau (force at the CoM, torque), held for the tick
         fx, fy, fz, tx, ty, tz = total
-        self.data.xfrc_applied[self._body] = (
+        self._xfrc_view[:] = (
             R[0] * fx + R[1] * fy + R[2] * fz,
             -(R[3] * fx + R[4] * fy + R[5] * fz),
             -(R[6] * fx + R[7] * fy + R[8] * fz),
@@ -527,10 +537,11 @@ class Simulator:
         )
         self._collide_prev = self._collide
         self._collide = self._contacts_needed(np.array([p[0], -p[1], -p[2]]), speed)
-        if self._collide:
-            self.model.opt.disableflags &= ~self._contact_bit
-        else:
-            self.model.opt.disableflags |= self._contact_bit
+        if self._collide != self._collide_prev:
+            if self._collide:
+                self.model.opt.disableflags &= ~self._contact_bit
+            else:
+                self.model.opt.disableflags |= self._contact_bit
         self._forces_t_s = t
         self._last_raw = (nu, damp, rest, ext, pert, am)
 

@@ -15,6 +15,9 @@ from iauv_toolbox.types import vector
 
 FloatArray = NDArray[np.float64]
 
+_BLOCK = 1024
+"""Normal draws fetched from the generator at a time."""
+
 
 def ou_step(
     x: ArrayLike, dt_s: float, std: ArrayLike, time_constant_s: float, noise: ArrayLike
@@ -44,6 +47,8 @@ class WaterCurrent:
         self.constant_ned_m_s = np.array(cfg.constant_ned_m_s, dtype=np.float64)
         self.variation_ned_m_s = self.std * rng.standard_normal(3)
         self._dt_cache = (-1.0, 0.0, np.zeros(3))
+        self._noise = np.empty((0, 3))
+        self._noise_i = 0
 
     def set_constant(self, ned_m_s: ArrayLike) -> None:
         """Override the constant part [m/s] NED."""
@@ -55,7 +60,12 @@ class WaterCurrent:
             a = float(np.exp(-dt_s / self.cfg.variation_time_constant_s))
             self._dt_cache = (dt_s, a, self.std * np.sqrt(1.0 - a * a))
         _, a, b = self._dt_cache
-        self.variation_ned_m_s = a * self.variation_ned_m_s + b * self.rng.standard_normal(3)
+        if self._noise_i >= len(self._noise):  # draws in blocks: same stream, less overhead
+            self._noise = self.rng.standard_normal((_BLOCK, 3))
+            self._noise_i = 0
+        n = self._noise[self._noise_i]
+        self._noise_i += 1
+        self.variation_ned_m_s = a * self.variation_ned_m_s + b * n
         return self.velocity_ned_m_s
 
     @property
