@@ -183,3 +183,21 @@ def test_yaw_rate_under_full_yaw_thrust_matches_damping_within_5pc() -> None:
     r = (-b + math.sqrt(b * b + 4 * a * abs(N))) / (2 * a)
     assert abs(N) == pytest.approx(200.0 * 0.259, rel=1e-3)
     assert abs(sim.true_state().twist.r_rad_s) == pytest.approx(r, rel=0.05)
+
+
+def test_anisotropic_added_mass_gives_per_axis_inertia_within_5pc() -> None:
+    """Added mass (30, 49, 68) kg: the mean is folded into the body, the remainder applied
+    explicitly; the acceleration under a 60 N step (measured from 0.05 to 0.15 s, after the
+    first tick's finite-difference start-up) is F / (m + m_A,i) on each axis."""
+    ov = {"vehicle": {"added_mass": [30.0, 49.0, 68.0, 0.0, 0.0, 0.0]}}
+    for axis, ma in enumerate((30.0, 49.0, 68.0)):
+        sim = _sim(ov)
+        sim.reset(MID)
+        w = np.zeros(6)
+        w[axis] = 60.0
+        sim.set_external_wrench(BodyWrench.from_array(w))
+        sim.advance(0.05)
+        v0 = sim.true_state().twist.as_array()[axis]
+        sim.advance(0.15)
+        v1 = sim.true_state().twist.as_array()[axis]
+        assert (v1 - v0) / 0.1 == pytest.approx(60.0 / (98.0 + ma), rel=0.05), axis
