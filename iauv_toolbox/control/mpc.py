@@ -36,6 +36,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -56,6 +57,7 @@ from .mpc_model import (
     N_STATE,
     MpcModelParams,
     discrete_dynamics,
+    discrete_dynamics_dt,
     model_params,
     step_np,
 )
@@ -167,6 +169,7 @@ def disturbance_update(
     time_constant_s: FloatArray,
     limit: FloatArray,
     substeps: int = 1,
+    step: Callable[..., Any] | None = None,
 ) -> FloatArray:
     """One step of the disturbance observer (body frame [X, Y, Z, N]).
 
@@ -175,8 +178,14 @@ def disturbance_update(
     added to ``d_hat`` through a first-order filter of time constant ``time_constant_s``::
 
         d <- clip(d + (1 - exp(-dt / T)) M (nu_meas - nu_pred) / dt, -limit, limit)
+
+    ``step(x, f, d, dt)`` integrates the model (default: the numpy twin :func:`step_np`; the
+    controller passes the compiled CasADi twin, :func:`discrete_dynamics_dt`, which is faster).
     """
-    x_pred = step_np(x_prev, f_applied, d_hat, params, dt, substeps)
+    if step is None:
+        x_pred = step_np(x_prev, f_applied, d_hat, params, dt, substeps)
+    else:
+        x_pred = np.asarray(step(x_prev, f_applied, d_hat, dt), dtype=np.float64).ravel()
     residual = nu_meas - x_pred[4:8]
     implied = params.inertia * residual / dt
     gain = 1.0 - np.exp(-dt / time_constant_s)
@@ -600,6 +609,7 @@ class MpcController:
         self._dob_tc = np.asarray(dob.time_constant_s, dtype=np.float64)
         self._dob_limit = np.asarray(dob.limit, dtype=np.float64)
         self._thr_tc = np.array([t.time_constant_s for t in cfg.vehicle.thrusters])
+        self._observer_step = discrete_dynamics_dt(self.params, self.mcfg.integrator_substeps)
         self.steps = 0
         self.fallback_count = 0
         self.rejected_inputs = 0
@@ -669,6 +679,7 @@ class MpcController:
                 self._dob_tc,
                 self._dob_limit,
                 self.mcfg.integrator_substeps,
+                step=self._observer_step,
             )
         self._f_lagged = f_end
 

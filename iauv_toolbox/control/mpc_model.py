@@ -220,7 +220,7 @@ def state_derivative_np(
     return np.concatenate([eta_dot, nu_dot])
 
 
-def rk4(fun: Callable[[Any], Any], x: Any, h: float, substeps: int = 1) -> Any:
+def rk4(fun: Callable[[Any], Any], x: Any, h: Any, substeps: int = 1) -> Any:
     """Classic Runge-Kutta 4 of ``x_dot = fun(x)`` over ``h`` [s] in ``substeps`` equal steps.
 
     Works for numpy arrays and CasADi expressions alike (only ``+`` and ``*`` are used).
@@ -251,3 +251,14 @@ def discrete_dynamics(p: MpcModelParams, h: float, substeps: int = 1) -> ca.Func
     d = ca.SX.sym("d", N_DIST)
     xn = rk4(lambda z: state_derivative_cs(z, f, d, p), x, h, substeps)
     return ca.Function("F", [x, f, d], [xn], ["x", "f", "d"], ["x_next"])
+
+
+def discrete_dynamics_dt(p: MpcModelParams, substeps: int = 1) -> ca.Function:
+    """CasADi ``F(x (8), f (n), d (4), h (1)) -> x_next (8)``: RK4 over a step ``h`` [s] given
+    at call time (the observer's control interval varies); the fast twin of :func:`step_np`."""
+    x = ca.SX.sym("x", N_STATE)
+    f = ca.SX.sym("f", p.n_thrusters)
+    d = ca.SX.sym("d", N_DIST)
+    h = ca.SX.sym("h")
+    xn = rk4(lambda z: state_derivative_cs(z, f, d, p), x, h, substeps)
+    return ca.Function("F_dt", [x, f, d, h], [xn], ["x", "f", "d", "h"], ["x_next"])

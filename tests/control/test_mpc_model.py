@@ -106,3 +106,17 @@ def test_disturbance_observer_converges_to_a_constant_push_within_1_percent() ->
         )
         x = x_next
     assert np.all(np.abs(d_hat - d_true) <= 0.01 * np.abs(d_true))
+
+
+def test_variable_step_casadi_twin_matches_numpy_step_to_1e_9() -> None:
+    """The observer's compiled integrator equals step_np for steps of 0.01-0.2 s (1e-9)."""
+    from iauv_toolbox.control.mpc_model import discrete_dynamics_dt
+
+    p, _ = _params()
+    F = discrete_dynamics_dt(p, 2)
+    rng = np.random.default_rng(3)
+    for h in (0.01, 0.05, 0.2):
+        x = rng.normal(size=8) * 0.3
+        f = rng.uniform(-80, 80, size=p.n_thrusters)
+        d = rng.normal(size=4)
+        assert np.max(np.abs(np.asarray(F(x, f, d, h)).ravel() - step_np(x, f, d, p, h, 2))) < 1e-9
