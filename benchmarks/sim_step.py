@@ -5,7 +5,8 @@ Prints ONE JSON object. Run: ``python benchmarks/sim_step.py [--seconds S]``.
 * ``physics_steps_per_s``: physics steps (``sim.physics_step_s``) per wall second through
   ``Simulator.advance`` in open water (hydrodynamics, sensors, contact monitor; no camera).
 * ``realtime_factor_no_camera``: simulated / wall time for the same run, advanced in 0.1 s
-  control periods (the runtime loop's pattern). ``realtime_factor_near_panel``: the same at
+  control periods (the runtime loop's pattern); ``..._cpu_time`` divides by this process's CPU
+  time instead (less sensitive to other load on the machine). ``realtime_factor_near_panel``: the same at
   the 0.7 m pre-docking point with the perturbation jet on, where collision detection runs.
 * ``python_us_per_tick``: Python time per hydro tick (forces, sensors, contacts), and
   ``mujoco_us_per_step``: ``mj_step`` alone, both in open water.
@@ -31,14 +32,15 @@ from iauv_toolbox.types import NedPose  # noqa: E402
 from sim import Simulator  # noqa: E402
 
 
-def _rtf(sim: Simulator, seconds: float) -> tuple[float, float]:
+def _rtf(sim: Simulator, seconds: float) -> tuple[float, float, float]:
+    """(real-time factor by wall clock, wall time [s], real-time factor by process CPU time)."""
     sim.command(ThrusterCommand(0.0, np.array([0.1, 0.1, 0.05, 0.05, 0.0])))
     n = int(round(seconds / 0.1))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for k in range(1, n + 1):
         sim.advance(0.1 * k)
-    wall = time.perf_counter() - t0
-    return seconds / wall, wall
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return seconds / wall, wall, seconds / cpu
 
 
 def _render_ms(width: int, height: int, frames: int) -> float:
@@ -62,7 +64,7 @@ def main() -> None:
     cfg = load_config()
     sim = Simulator(cfg, seed=0, camera=False, perturbation=False)
     sim.reset(NedPose(4.0, 4.0, 2.5))
-    rtf, wall = _rtf(sim, args.seconds)
+    rtf, wall, rtf_cpu = _rtf(sim, args.seconds)
     steps = args.seconds / cfg.sim.physics_step_s
 
     # the pieces, in open water
@@ -81,14 +83,16 @@ def main() -> None:
     near = Simulator(cfg, seed=0, camera=False, perturbation=True)
     p, yaw = pose_in_front(cfg.panel, cfg.mission.predock_distance_m)
     near.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
-    rtf_near, _ = _rtf(near, min(args.seconds, 20.0))
+    rtf_near, _, _ = _rtf(near, min(args.seconds, 20.0))
 
     out = {
         "physics_step_s": cfg.sim.physics_step_s,
         "hydro_substeps": cfg.sim.hydro_substeps,
         "physics_steps_per_s": round(steps / wall),
         "realtime_factor_no_camera": round(rtf, 1),
+        "realtime_factor_no_camera_cpu_time": round(rtf_cpu, 1),
         "realtime_factor_near_panel": round(rtf_near, 1),
+        "load_average_1min": round(os.getloadavg()[0], 2),
         "python_us_per_tick": round(py_us, 1),
         "mujoco_us_per_step": round(mj_us, 2),
         "render_ms_640x480": round(_render_ms(640, 480, args.frames), 1),

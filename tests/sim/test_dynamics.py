@@ -160,14 +160,15 @@ def _manoeuvre(substeps: int) -> np.ndarray:
     return np.concatenate([st.pose.position, st.pose.rpy, st.twist.as_array()])
 
 
-def test_holding_hydro_over_5_substeps_matches_every_step_within_1cm_and_0p2deg() -> None:
+def test_holding_hydro_over_5_substeps_matches_every_step_within_5mm_and_0p02deg() -> None:
     """15 s of mixed thrust (surge, sway, heave, yaw, with roll/pitch excited): hydrodynamics
-    recomputed every 5 physics steps (default) vs every step: positions within 1 cm, attitude
-    within 0.2 deg, velocities within 5 mm/s."""
+    recomputed every 5 physics steps (default) vs every step: positions within 5 mm (a quarter
+    of the paper's 2 cm pre-docking spread), attitude within 0.02 deg, velocities within
+    1 mm/s. (Measured: 1.6 mm, 0.001 deg, 0.2 mm/s.)"""
     a, b = _manoeuvre(5), _manoeuvre(1)
-    assert np.max(np.abs(a[:3] - b[:3])) < 0.01
-    assert np.degrees(np.max(np.abs(a[3:6] - b[3:6]))) < 0.2
-    assert np.max(np.abs(a[6:9] - b[6:9])) < 0.005
+    assert np.max(np.abs(a[:3] - b[:3])) < 0.005
+    assert np.degrees(np.max(np.abs(a[3:6] - b[3:6]))) < 0.02
+    assert np.max(np.abs(a[6:9] - b[6:9])) < 0.001
 
 
 def test_yaw_rate_under_full_yaw_thrust_matches_damping_within_5pc() -> None:
