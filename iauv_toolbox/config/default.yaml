@@ -449,9 +449,9 @@ perception:
   # ORB feature extraction.
   orb:
     # Maximum number of keypoints extracted from a camera image [-].
-    image_features: 800
+    image_features: 1200
     # Maximum number of keypoints extracted from each template scale [-].
-    template_features_per_scale: 200
+    template_features_per_scale: 150
     # Ratio between ORB pyramid levels [-].
     scale_factor: 1.2
     # ORB pyramid levels on the camera image [-].

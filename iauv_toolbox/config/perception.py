@@ -17,9 +17,9 @@ from .base import StrictModel
 class OrbConfig(StrictModel):
     """ORB feature extraction (Rublee et al. 2011), same settings for template and image."""
 
-    image_features: int = Field(800, ge=50, le=20000)
+    image_features: int = Field(1200, ge=50, le=20000)
     """Maximum number of keypoints extracted from a camera image [-]."""
-    template_features_per_scale: int = Field(200, ge=20, le=5000)
+    template_features_per_scale: int = Field(150, ge=20, le=5000)
     """Maximum number of keypoints extracted from each template scale [-]."""
     scale_factor: float = Field(1.2, gt=1.0, le=2.0)
     """Ratio between ORB pyramid levels [-]."""

@@ -122,7 +122,9 @@ def ratio_test(
     a = np.array([(p[0].queryIdx, p[0].trainIdx, p[1].trainIdx) for p in pairs], np.int64)
     d = np.array([(p[0].distance, p[1].distance) for p in pairs], np.float64)
     gap = np.linalg.norm(template_points_m[a[:, 1]] - template_points_m[a[:, 2]], axis=1)
-    ok = (d[:, 0] < ratio * d[:, 1]) | ((gap < same_place_tol_m) & (d[:, 0] <= same_place_max_distance))
+    ok = (d[:, 0] < ratio * d[:, 1]) | (
+        (gap < same_place_tol_m) & (d[:, 0] <= same_place_max_distance)
+    )
     return a[ok, 0], a[ok, 1]
 
 
@@ -446,18 +448,19 @@ class PanelDetector:
         corners = self.template.corners_panel_m()[:, 1:]
         w_h = (H @ np.column_stack([corners, np.ones(4)]).T)[2]
         quad = cv2.perspectiveTransform(corners.reshape(-1, 1, 2), H).reshape(-1, 2)
+        boxes = [(inlier_px.min(axis=0), inlier_px.max(axis=0))]
         if np.all(w_h > 0) and pz.quad_is_convex(quad):
-            lo, hi = quad.min(axis=0), quad.max(axis=0)
-        else:
-            lo, hi = inlier_px.min(axis=0), inlier_px.max(axis=0)
-        c, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.5 * z.min_region_px)
-        lo, hi = c - half, c + half
-        pad = z.margin * (hi - lo)
+            boxes.insert(0, (quad.min(axis=0), quad.max(axis=0)))
         h_img, w_img = gray.shape
-        x0, y0 = (max(0, int(v)) for v in np.floor(lo - pad))
-        x1 = min(w_img, int(np.ceil(hi[0] + pad[0])))
-        y1 = min(h_img, int(np.ceil(hi[1] + pad[1])))
-        if x1 - x0 < 16 or y1 - y0 < 16 or max(x1 - x0, y1 - y0) > z.max_region_px:
+        for lo, hi in boxes:
+            c, half = 0.5 * (lo + hi), np.maximum(0.5 * (hi - lo), 0.5 * z.min_region_px)
+            pad = z.margin * 2.0 * half
+            x0, y0 = (max(0, int(v)) for v in np.floor(c - half - pad))
+            x1 = min(w_img, int(np.ceil(c[0] + half[0] + pad[0])))
+            y1 = min(h_img, int(np.ceil(c[1] + half[1] + pad[1])))
+            if x1 - x0 >= 16 and y1 - y0 >= 16 and max(x1 - x0, y1 - y0) <= z.max_region_px:
+                break
+        else:
             return None
         region = np.asarray(
             cv2.resize(

@@ -1,0 +1,209 @@
+"""Benchmark of the ORB panel detector against OpenCV ArUco on simulator-rendered frames.
+
+Prints one JSON object:
+
+* ``ms_640x480``, ``ms_1024x768``: median detector time per frame [ms] over frames at
+  1-4 m and relative yaw -20..20 deg (each frame timed ``--repeat`` times, best kept per
+  frame, median over frames);
+* ``pos_err_m_at_2m``, ``yaw_err_deg_at_2m``: mean position error [m] and mean absolute yaw
+  error [deg] of the panel pose in the body frame at 2 m, relative yaw -30..30 deg
+  (``*_max`` the worst of them);
+* ``aruco_*``: the same poses with the target texture swapped for an ArUco marker
+  (DICT_4X4_50, id 0) as large as fits the 0.40 x 0.30 m target with a white quiet zone
+  (0.27 m), detected with ``cv2.aruco.ArucoDetector`` and its corners solved with IPPE + LM;
+* ``*_by_range``: mean position error per distance for both.
+
+Run: ``python benchmarks/detector.py`` (``--repeat N``, ``--quick``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys  # noqa: E402
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+# run from a checkout: the repository root (with the ``sim`` package) comes first
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from iauv_toolbox.config import Config, load_config  # noqa: E402
+from iauv_toolbox.geometry.layout import panel_frame  # noqa: E402
+from iauv_toolbox.geometry.rotations import relative_pose, wrap_angle  # noqa: E402
+from iauv_toolbox.interfaces.measurements import CameraFrame  # noqa: E402
+from iauv_toolbox.perception import PanelDetector  # noqa: E402
+from iauv_toolbox.perception import pose as pz  # noqa: E402
+from iauv_toolbox.types import NedPose  # noqa: E402
+
+#: ArUco marker as drawn in the 800 x 600 texture [px]; 540 px of 800 = 0.27 m of 0.40 m
+TEXTURE_PX = (800, 600)
+MARKER_PX = 540
+
+
+def _poses(cfg: Config, distances: list[float], bearings_deg: list[float]) -> list[NedPose]:
+    p0, R = panel_frame(cfg.panel)
+    yaw0 = math.radians(cfg.panel.pose.yaw_deg)
+    out = []
+    for d in distances:
+        for b in bearings_deg:
+            br = math.radians(b)
+            pos = p0 + R @ np.array([-d * math.cos(br), -d * math.sin(br), 0.0])
+            out.append(NedPose.from_arrays(pos, (0.0, 0.0, yaw0 + br)))
+    return out
+
+
+def _render(cfg: Config, poses: list[NedPose]) -> list[tuple[CameraFrame, Any, Any]]:
+    from sim import Simulator
+
+    sim = Simulator(cfg, seed=0, camera=True)
+    out = []
+    for pose in poses:
+        sim.reset(pose)
+        fr = sim.render_camera()
+        s, tp = sim.true_state().pose, sim.true_panel_pose()
+        p, rpy = relative_pose(s.position, s.rpy, tp.position, tp.rpy)
+        out.append((fr, p, rpy))
+    sim.close()
+    return out
+
+
+def _time_ms(fn: Any, repeat: int) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return 1000.0 * best
+
+
+def _aruco_texture(path: Path) -> float:
+    """Write the marker texture; returns the marker side as a fraction of the target width."""
+    marker = cv2.aruco.generateImageMarker(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), 0, MARKER_PX
+    )
+    w, h = TEXTURE_PX
+    img = np.full((h, w), 255, np.uint8)
+    y0, x0 = (h - MARKER_PX) // 2, (w - MARKER_PX) // 2
+    img[y0 : y0 + MARKER_PX, x0 : x0 + MARKER_PX] = marker
+    cv2.imwrite(str(path), img)
+    return MARKER_PX / w
+
+
+class ArucoBaseline:
+    """ArUco marker centred on the target: corners -> IPPE + LM -> body-frame pose."""
+
+    def __init__(self, side_m: float) -> None:
+        self.det = cv2.aruco.ArucoDetector(
+            cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50),
+            cv2.aruco.DetectorParameters(),
+        )
+        s = side_m / 2.0
+        # ArUco corner order: top-left, top-right, bottom-right, bottom-left (panel y right, z down)
+        self.obj = np.array([[0, -s, -s], [0, s, -s], [0, s, s], [0, -s, s]], np.float64)
+
+    def detect(self, frame: CameraFrame) -> tuple[np.ndarray, np.ndarray] | None:
+        gray = cv2.cvtColor(frame.image, cv2.COLOR_RGB2GRAY)
+        corners, ids, _ = self.det.detectMarkers(gray)
+        if ids is None or 0 not in ids.ravel():
+            return None
+        c = corners[list(ids.ravel()).index(0)].reshape(4, 2).astype(np.float64)
+        rvec, tvec = pz.solve_planar_pnp(self.obj, c, frame.K)
+        return pz.panel_in_body(rvec, tvec, frame.R_body_camera, frame.t_body_camera_m)
+
+
+def _errors(est: tuple[np.ndarray, np.ndarray] | None, p: Any, rpy: Any) -> tuple[float, float]:
+    if est is None:
+        return math.nan, math.nan
+    pe = float(np.linalg.norm(est[0] - p))
+    ye = abs(math.degrees(float(wrap_angle(est[1][2] - rpy[2]))))
+    return pe, ye
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5, help="timings per frame (best kept)")
+    ap.add_argument("--quick", action="store_true", help="fewer poses")
+    args = ap.parse_args()
+
+    cfg = load_config()
+    timing_poses = _poses(cfg, [1.0, 2.0, 3.0, 4.0], [-20.0, 0.0, 20.0])
+    acc_poses = _poses(cfg, [2.0], [-30.0, -15.0, 0.0, 15.0, 30.0])
+    range_poses = _poses(cfg, [1.0, 3.0, 4.0], [-15.0, 0.0, 15.0])
+    if args.quick:
+        timing_poses = timing_poses[::3]
+
+    det = PanelDetector.from_config(cfg)
+    out: dict[str, Any] = {"opencv": cv2.__version__, "opencv_threads": cv2.getNumThreads()}
+
+    # ORB detector: timing at both resolutions, accuracy at 640 x 480
+    for w, h in ((640, 480), (1024, 768)):
+        c = (
+            cfg
+            if w == 640
+            else load_config(overrides={"vehicle": {"camera": {"width_px": w, "height_px": h}}})
+        )
+        frames = _render(c, timing_poses)
+        ms = [_time_ms(lambda f=f: det.detect(f[0]), args.repeat) for f in frames]
+        out[f"ms_{w}x{h}"] = float(np.median(ms))
+        out[f"ms_{w}x{h}_max"] = float(np.max(ms))
+        out[f"detected_{w}x{h}"] = int(sum(det.detect(f[0]) is not None for f in frames))
+        out[f"frames_{w}x{h}"] = len(frames)
+
+    def accuracy(prefix: str, estimate: Any, c: Config) -> None:
+        frames = _render(c, acc_poses)
+        errs = np.array([_errors(estimate(f[0]), f[1], f[2]) for f in frames])
+        out[f"{prefix}pos_err_m_at_2m"] = float(np.nanmean(errs[:, 0]))
+        out[f"{prefix}pos_err_m_at_2m_max"] = float(np.nanmax(errs[:, 0]))
+        out[f"{prefix}yaw_err_deg_at_2m"] = float(np.nanmean(errs[:, 1]))
+        out[f"{prefix}yaw_err_deg_at_2m_max"] = float(np.nanmax(errs[:, 1]))
+        out[f"{prefix}detected_at_2m"] = int(np.sum(np.isfinite(errs[:, 0])))
+        by_range: dict[str, float | None] = {}
+        frames = _render(c, range_poses)
+        for d in (1.0, 3.0, 4.0):
+            sel = [f for f, pose in zip(frames, range_poses, strict=True) if _dist(cfg, pose) == d]
+            e = [_errors(estimate(f[0]), f[1], f[2])[0] for f in sel]
+            by_range[f"{d:g}m"] = float(np.nanmean(e)) if np.any(np.isfinite(e)) else None
+        out[f"{prefix}pos_err_m_by_range"] = by_range
+
+    def orb_estimate(f: CameraFrame) -> tuple[np.ndarray, np.ndarray] | None:
+        d = det.detect(f)
+        return None if d is None else (d.position_body_m, d.rpy_body_rad)
+
+    accuracy("", orb_estimate, cfg)
+
+    # ArUco baseline on the same poses, the target texture swapped for the marker
+    with tempfile.TemporaryDirectory() as tmp:
+        tex = Path(tmp) / "aruco_target.png"
+        frac = _aruco_texture(tex)
+        side = frac * cfg.panel.target.width_m
+        c = load_config(overrides={"panel": {"target": {"template_file": str(tex)}}})
+        aru = ArucoBaseline(side)
+        frames = _render(c, timing_poses)
+        ms = [_time_ms(lambda f=f: aru.detect(f[0]), args.repeat) for f in frames]
+        out["aruco_ms_640x480"] = float(np.median(ms))
+        out["aruco_detected_640x480"] = int(sum(aru.detect(f[0]) is not None for f in frames))
+        out["aruco_marker_side_m"] = side
+        accuracy("aruco_", aru.detect, c)
+
+    try:
+        out["load_avg_1min"] = os.getloadavg()[0]
+    except OSError:
+        pass
+    print(json.dumps(out))
+
+
+def _dist(cfg: Config, pose: NedPose) -> float:
+    p0, _ = panel_frame(cfg.panel)
+    return round(float(np.linalg.norm(pose.position[:2] - p0[:2])), 6)
+
+
+if __name__ == "__main__":
+    main()
