@@ -5,14 +5,13 @@
 
 from __future__ import annotations
 
-from typing import Any
+import os
 
+# offscreen rendering without a display: must be chosen before mujoco is first imported
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from .contacts import ContactReport
 from .mjcf import build_model_xml
 from .simulator import Simulator, WrenchBreakdown
-
-try:
-    from .contacts import ContactReport
-except ImportError:  # the contact monitor is built by its own helper
-    ContactReport: Any = None  # type: ignore[no-redef]
 
 __all__ = ["ContactReport", "Simulator", "WrenchBreakdown", "build_model_xml"]

@@ -14,23 +14,11 @@ from .mjcf_vehicle import actuators_xml, vehicle_body_xml, vehicle_defaults_xml
 
 
 def _world_parts(cfg: Config) -> tuple[str, str, str, str, str]:
-    """(defaults, assets, worldbody, visual, statistic) strings of the world, or a bare world
-    (a light only) while :mod:`sim.mjcf_world` is not available."""
-    try:
-        from . import mjcf_world
-    except ImportError:
-        mjcf_world = None  # type: ignore[assignment]
-    if mjcf_world is None or not hasattr(mjcf_world, "world_xml"):
-        light = '<light name="sun" pos="0 0 10" dir="0 0 -1" directional="true"/>'
-        return "", "", light, "", ""
+    """(defaults, assets, worldbody, visual, statistic) strings of the world."""
+    from . import mjcf_world
+
     w = mjcf_world.world_xml(cfg)
-    return (
-        getattr(w, "default", ""),
-        getattr(w, "assets", ""),
-        getattr(w, "worldbody", ""),
-        getattr(w, "visual", ""),
-        mjcf_world.statistic_xml(cfg) if hasattr(mjcf_world, "statistic_xml") else "",
-    )
+    return w.default, w.assets, w.worldbody, w.visual, mjcf_world.statistic_xml(cfg)
 
 
 def build_model_xml(cfg: Config) -> str:

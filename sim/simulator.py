@@ -25,7 +25,16 @@ clear of every collidable world geom's bounding box by more than the distance it
 the tick plus a margin (a conservative broad phase in Python that saves MuJoCo's per-step
 collision pass in open water); contacts are computed normally near the walls and the panel.
 
-Determinism: every random source (current, perturbation, sensors) is a child of
+Physics model (details and what is neglected in :mod:`sim.hydrodynamics`): MuJoCo's gravity
+is off; the body carries the dry mass plus the (mean) translational added mass and the rotational
+added inertia, and the simulator applies the weight ``m g`` of the dry mass at the CG and the
+buoyancy at the centre of buoyancy itself, so hydrostatics see the physical mass only. Damping
+acts on the velocity relative to the water: the current (:mod:`sim.water_current`) plus, when
+enabled, the perturbation jet (:mod:`sim.perturbation`). Contacts with the tank and the docking
+structure are MuJoCo contacts (vehicle geoms collide with world geoms only); the contact
+monitor (:mod:`sim.contacts`) classifies them at each tick while collision detection runs.
+
+Determinism: every random source (current, perturbation, sensors, camera noise) is a child of
 ``numpy.random.SeedSequence(seed)``; the same seed and the same commands give the same run.
 """
 
@@ -53,6 +62,7 @@ from iauv_toolbox.interfaces.measurements import (  # noqa: E402
 )
 from iauv_toolbox.types import BodyTwist, BodyWrench, NedPose, VehicleState  # noqa: E402
 
+from .contacts import ContactMonitor, ContactReport  # noqa: E402
 from .frames import F, matrix_to_quat  # noqa: E402
 from .hydrodynamics import (  # noqa: E402
     added_mass_residual_wrench,
@@ -63,6 +73,7 @@ from .hydrodynamics import (  # noqa: E402
 from .mjcf import build_model_xml  # noqa: E402
 from .mjcf_vehicle import FREE_JOINT, VEHICLE_BODY  # noqa: E402
 from .perturbation import PerturbationThruster  # noqa: E402
+from .sensors import SensorSuite, Truth  # noqa: E402
 from .thrusters import ThrusterBank  # noqa: E402
 from .water_current import WaterCurrent  # noqa: E402
 
@@ -166,7 +177,7 @@ class Simulator:
         # --- optional parts built by the world helpers -------------------------------------
         self._renderer: Any = None
         self._truth_fast: bool | None = None
-        self._contacts: Any = self._make_contact_monitor()
+        self._contacts = ContactMonitor(self.model, self.cfg)
         self.rejected_commands = 0
         """Commands refused by :meth:`command` (wrong type or length)."""
         self._closed = False
@@ -174,19 +185,6 @@ class Simulator:
         self.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
 
     # ------------------------------------------------------------------ construction helpers
-    def _make_contact_monitor(self) -> Any:
-        try:
-            from .contacts import ContactMonitor
-        except ImportError:
-            return None
-        return ContactMonitor(self.model, self.cfg)
-
-    def _make_sensors(self, rng: np.random.Generator) -> Any:
-        try:
-            from .sensors import SensorSuite
-        except ImportError:
-            return None
-        return SensorSuite(self.cfg, rng)
 
     def _make_renderer(self) -> Any:
         if self._renderer is None:
@@ -282,9 +280,8 @@ class Simulator:
                 self._rho,
                 np.random.default_rng(s_pert),
             )
-        self._sensors = self._make_sensors(np.random.default_rng(s_sensors))
-        if self._contacts is not None and hasattr(self._contacts, "reset"):
-            self._contacts.reset()
+        self._sensors = SensorSuite(self.cfg, np.random.default_rng(s_sensors))
+        self._contacts.reset()
         self.thrusters.reset()
         d.ctrl[:] = 0.0
         self._external = np.zeros(6)
@@ -443,10 +440,8 @@ class Simulator:
         frame: CameraFrame = self._make_renderer().render(self.data, self.clock_s())
         return frame
 
-    def contact_report(self) -> Any:
+    def contact_report(self) -> ContactReport:
         """The contact monitor's report (seated probes, hull collisions, event log)."""
-        if self._contacts is None:
-            raise RuntimeError("sim.contacts is not available in this build")
         mujoco.mj_kinematics(self.model, self.data)  # probe tips of the current state
         return self._contacts.report(self.data)
 
@@ -550,11 +545,11 @@ class Simulator:
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
 
-    def _make_truth(self, p: list[float], rpy: tuple[float, ...], nu: list[float], t: float) -> Any:
+    def _make_truth(
+        self, p: list[float], rpy: tuple[float, ...], nu: list[float], t: float
+    ) -> Truth:
         """A ``sim.sensors.Truth``; built without re-validation when its fields are the known
         four (the values come straight from the physics state), else through its constructor."""
-        from .sensors import Truth
-
         if self._truth_fast is None:
             import dataclasses
 
@@ -578,19 +573,17 @@ class Simulator:
     def _on_tick(self) -> None:
         """Sensors, contacts and camera at a tick boundary (the physics state of now)."""
         t = self.clock_s()
-        if self._sensors is not None:
-            p, R, nu = self._state_floats()
-            # ZYX angles of R (as iauv_toolbox.geometry.rotations.matrix_to_rpy)
-            rpy = (
-                math.atan2(R[7], R[8]),
-                -math.asin(max(-1.0, min(1.0, R[6]))),
-                math.atan2(R[3], R[0]),
-            )
-            truth = self._make_truth(p, rpy, nu, t)
-            for meas in self._sensors.poll(t, truth):
-                self._push(t, meas)  # delivered now (a USBL fix keeps its earlier ping stamp)
+        p, R, nu = self._state_floats()
+        # ZYX angles of R (as iauv_toolbox.geometry.rotations.matrix_to_rpy)
+        rpy = (
+            math.atan2(R[7], R[8]),
+            -math.asin(max(-1.0, min(1.0, R[6]))),
+            math.atan2(R[3], R[0]),
+        )
+        for meas in self._sensors.poll(t, self._make_truth(p, rpy, nu, t)):
+            self._push(t, meas)  # delivered now (a USBL fix keeps its earlier ping stamp)
         # the monitor only has work while collision detection runs (and once after, to clear)
-        if self._contacts is not None and (self._collide or self._collide_prev):
+        if self._collide or self._collide_prev:
             self._contacts.update(self.data, t)
         if self.camera_enabled and t + 1e-9 >= self._next_frame_s:
             self._kinematics_for_render()
