@@ -78,8 +78,13 @@ def allocate_prioritised(
     forces : (n,) thruster forces [N], within limits
     scale : (6,) factor applied to each axis's request (1 = met in full)
     """
-    f = np.zeros(pinv.shape[0])
+    f = pinv @ tau
     scale = np.ones(6)
+    tol = 1e-9 * (1.0 + np.maximum(np.abs(f_min), np.abs(f_max)))  # round-off [N]
+    if np.all(f >= f_min - tol) and np.all(f <= f_max + tol):
+        # feasible as asked: no axis is scaled (the partial sums below may not be)
+        return np.clip(f, f_min, f_max), scale
+    f = np.zeros(pinv.shape[0])
     for i in order:
         g = pinv[:, i] * tau[i]
         a = max_step(f, g, f_min, f_max)
