@@ -66,10 +66,9 @@ class FaultsConfig(StrictModel):
 
 
 class RuntimeConfig(StrictModel):
-    """The sensors -> EKF -> mission -> controller -> allocator loop."""
+    """The sensors -> EKF -> mission -> controller -> allocator loop (it runs at
+    ``control.rate_hz``, the rate the controller gains are designed for)."""
 
-    control_rate_hz: float = Field(10.0, gt=0, le=200)
-    """Rate of mission, guidance, controller and allocator [Hz]."""
     detector_every_nth_frame: int = Field(1, ge=1)
     """Run the panel detector on every n-th camera frame [-]."""
     trial_start: TrialStartConfig = TrialStartConfig()

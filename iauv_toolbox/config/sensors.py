@@ -80,8 +80,9 @@ class GpsConfig(StrictModel):
 class UsblConfig(StrictModel):
     """Ultra-short baseline acoustic positioning (transceiver fixed in the tank)."""
 
-    enabled: bool = False
-    """Produce USBL fixes (the paper's tank trials had none) [-]."""
+    enabled: bool = True
+    """Produce USBL fixes [-]. On by default: it is what initialises the EKF of a submerged
+    vehicle (paper §4); the paper's tank trials instead started from a teleoperated run."""
     rate_hz: float = Field(1.0, gt=0, le=10)
     """Fix rate [Hz]."""
     transceiver_ned_m: Vec3 = (0.5, 4.0, 0.5)
@@ -108,4 +109,4 @@ class SensorsConfig(StrictModel):
     gps: GpsConfig = GpsConfig()
     """GPS (surface only)."""
     usbl: UsblConfig = UsblConfig()
-    """USBL (off by default)."""
+    """USBL (on by default)."""

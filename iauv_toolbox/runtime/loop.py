@@ -83,7 +83,7 @@ class RunResult:
 
 
 class MissionRunner:
-    """Runs the docking mission on a vehicle at ``cfg.runtime.control_rate_hz``."""
+    """Runs the docking mission on a vehicle at ``cfg.control.rate_hz``."""
 
     def __init__(
         self,
@@ -147,7 +147,7 @@ class MissionRunner:
 
     def run(self, rough_panel: NedPose, max_s: float | None = None) -> RunResult:
         """Run until the mission ends (or ``max_s`` of vehicle time); returns the outcome."""
-        dt = 1.0 / self.cfg.runtime.control_rate_hz
+        dt = 1.0 / self.cfg.control.rate_hz
         t = self.vehicle.clock_s()
         self.mission.reset(rough_panel, t)
         limit = t + (
