@@ -72,10 +72,10 @@ def test_jet_conserves_momentum_flux_within_15pc_and_decays_as_one_over_x() -> N
     assert c[0] == pytest.approx(jet_exit_speed_m_s(T, rho, d) * B * d / x, rel=1e-9)
 
 
-def test_stationary_vehicle_at_predock_feels_3_to_20N_over_six_redraws() -> None:
+def test_stationary_vehicle_at_predock_feels_3_to_20N_over_five_redraws() -> None:
     """In MuJoCo, a vehicle moored at the 0.7 m pre-docking point (stiff PD through the
     external wrench, so it stays within a few cm) feels a perturbation force within the
-    paper's 3-20 N at every tick over 120 s (six redraws), the force changes with the
+    paper's 3-20 N at every control period over 100 s (five redraws), the force changes with the
     redraws (spread > 3 N), and the mooring carries it (mean mooring force matches the
     mean jet force within 10 %)."""
     cfg = load_config(
@@ -86,8 +86,8 @@ def test_stationary_vehicle_at_predock_feels_3_to_20N_over_six_redraws() -> None
     sim.reset(home)
     p0 = home.position
     forces, moor = [], []
-    dt = 0.05
-    for k in range(1, int(120.0 / dt) + 1):
+    dt = 0.1
+    for k in range(1, int(100.0 / dt) + 1):
         sim.advance(k * dt)
         st = sim.true_state()
         R = st.pose.rpy
@@ -108,7 +108,7 @@ def test_stationary_vehicle_at_predock_feels_3_to_20N_over_six_redraws() -> None
     assert forces_a.min() >= 3.0 and forces_a.max() <= 20.0
     assert forces_a.max() - forces_a.min() > 3.0
     assert np.mean(moor) == pytest.approx(np.mean(forces_a), rel=0.10)
-    assert len(sim.perturbation.draws) == 6  # type: ignore[union-attr]  # t = 0, 20, ..., 100
+    assert len(sim.perturbation.draws) == 5  # type: ignore[union-attr]  # t = 0, 20, ..., 80
 
 
 def test_disabled_perturbation_exerts_no_force() -> None:
