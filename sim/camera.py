@@ -105,13 +105,11 @@ def underwater_image(
         raise ValueError(f"range_m must be {rgb.shape[:2]}, is {range_m.shape}")
     r = np.ascontiguousarray(range_m, dtype=np.float32)
     lin = cv2.LUT(rgb, _DECODE)  # J, linear radiance
-    beta = optics.attenuation_rgb_1_m()
-    t = cv2.merge([cv2.exp(r * np.float32(-b)) for b in beta])  # exp(-beta_c r)
-    Bv = np.asarray(optics.veiling_light_rgb, dtype=np.float32)
-    out = (np.asarray(lin, dtype=np.float32) - Bv) * np.asarray(t, dtype=np.float32)
-    out += Bv  # I = (J - B) t + B
-    enc = cv2.multiply(cv2.sqrt(cv2.max(out, 0.0)), 255.0)  # gamma-encode
-    return np.asarray(enc, dtype=np.float32)
+    B = optics.veiling_light_rgb
+    ts = [cv2.exp(r * np.float32(-b)) for b in optics.attenuation_rgb_1_m()]  # exp(-beta_c r)
+    veil = cv2.merge([np.float32(bc) - np.float32(bc) * tc for bc, tc in zip(B, ts, strict=True)])
+    out = cv2.add(cv2.multiply(lin, cv2.merge(ts)), veil)  # I = J t + B (1 - t)
+    return np.asarray(cv2.sqrt(out) * np.float32(255.0), dtype=np.float32)  # gamma-encode
 
 
 class CameraRenderer:

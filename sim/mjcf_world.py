@@ -260,7 +260,7 @@ def _funnel(geoms: _Geoms, cfg: Config, index: int) -> tuple[str, ...]:
             a = np.array([xb, cy, cz]) + d
             b = np.array([x_throat, cy, cz]) + d
             nm = f"{funnel.name}_bore_{i:02d}"
-            geoms.capsule(nm, a, b, t, "funnel", ROLE_FUNNEL)
+            geoms.capsule(nm, a, b, t, "funnel_hidden", ROLE_FUNNEL)
             names.append(nm)
     # back stop: a disc whose front face is the throat plane; the probe tip seats on it
     stop_r = r_throat + 2.0 * t
@@ -471,6 +471,10 @@ def _defaults(cfg: Config) -> str:
         [
             f'<default class="funnel"><geom material="funnel" friction="{mu:.6g} 0.005 0.0001" '
             'contype="1" conaffinity="1" group="0"/></default>',
+            # inside the cone, never seen: collision only (group 3 is not rendered), saves
+            # render time
+            f'<default class="funnel_hidden"><geom material="funnel" friction="{mu:.6g} 0.005 '
+            '0.0001" contype="1" conaffinity="1" group="3"/></default>',
             '<default class="structure"><geom material="structure" contype="1" conaffinity="1" '
             'group="0"/></default>',
             '<default class="structure_yellow"><geom material="structure_yellow" contype="1" '

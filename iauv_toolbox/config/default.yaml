@@ -248,10 +248,11 @@ sensors:
     max_depth_m: 0.2
     # Probability that a fix is lost while at the surface [-].
     dropout_probability: 0.05
-  # USBL (off by default).
+  # USBL (on by default).
   usbl:
-    # Produce USBL fixes (the paper's tank trials had none) [-].
-    enabled: false
+    # Produce USBL fixes [-]. On by default: it is what initialises the EKF of a submerged
+    # vehicle (paper §4); the paper's tank trials instead started from a teleoperated run.
+    enabled: true
     # Fix rate [Hz].
     rate_hz: 1.0
     # Transceiver position in the tank's NED frame [m].
@@ -351,7 +352,7 @@ sim:
     shadows: false
     # Slices of rendered capsules and cylinders (MuJoCo ``quality.numslices``); fewer is
     # faster with software OpenGL, funnel capsules are a few pixels wide [-].
-    tessellation_slices: 12
+    tessellation_slices: 8
 # EKF-SLAM.
 estimation:
   # Spectral density q of the white acceleration noise of the constant-velocity model, body

@@ -57,7 +57,7 @@ class WaterOpticsConfig(StrictModel):
     """Diffuse intensity of the light from the surface, straight down [-]."""
     shadows: bool = False
     """Render shadows; costs about 4x render time with software OpenGL [-]."""
-    tessellation_slices: int = Field(12, ge=6, le=64)
+    tessellation_slices: int = Field(8, ge=6, le=64)
     """Slices of rendered capsules and cylinders (MuJoCo ``quality.numslices``); fewer is
     faster with software OpenGL, funnel capsules are a few pixels wide [-].
     """

@@ -38,13 +38,26 @@ def _truth(t: float, pos=(5.0, 4.0, 3.0), rpy=(0.05, -0.03, 1.0), nu=(0.2, 0.0, 
     )
 
 
+_SHELL = {
+    AhrsMeasurement: "ahrs",
+    DvlMeasurement: "dvl",
+    DepthMeasurement: "depth",
+    GpsMeasurement: "gps",
+    UsblMeasurement: "usbl",
+}
+
+
 def _collect(suite: SensorSuite, kind: type, n: int, rate_hz: float, **truth: Any) -> list[Any]:
-    """Poll at the sensor's own rate until ``n`` readings of ``kind`` arrived."""
+    """``n`` readings of one sensor sampled at ``rate_hz`` (its measurement function directly;
+    scheduling through ``poll`` is tested on its own)."""
+    sensor = getattr(suite, _SHELL[kind])
     out: list[Any] = []
     k = 0
     while len(out) < n:
         t = k / rate_hz
-        out.extend(m for m in suite.poll(t, _truth(t, **truth)) if isinstance(m, kind))
+        m = sensor.measure(_truth(t, **truth))
+        if m is not None:
+            out.append(m)
         k += 1
         assert k < 100 * n, "sensor produced too few readings"
     return out
@@ -180,8 +193,8 @@ def test_usbl_noise_grows_with_slant_range_within_10pct() -> None:
             _check_std(err[:, k], expected)
 
 
-def test_usbl_off_by_default_and_delivered_after_latency() -> None:
-    suite = SensorSuite(Config(), np.random.default_rng(0))
+def test_usbl_absent_when_disabled_and_delivered_after_latency() -> None:
+    suite = SensorSuite(_cfg(usbl={"enabled": False}), np.random.default_rng(0))
     assert not any(
         isinstance(m, UsblMeasurement)
         for k in range(50)

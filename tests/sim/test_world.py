@@ -49,7 +49,7 @@ def _ray(model: MjPair, origin_ned: np.ndarray, dir_ned: np.ndarray) -> tuple[fl
     m, d = model
     gid = np.zeros(1, dtype=np.int32)
     body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "vehicle")
-    group = np.array([1, 0, 0, 0, 0, 0], dtype=np.uint8)  # collision geoms only (group 0)
+    group = np.array([1, 0, 0, 1, 0, 0], dtype=np.uint8)  # collision geoms (groups 0 and 3)
     dist = mujoco.mj_ray(
         m,
         d,

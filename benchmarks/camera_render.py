@@ -1,0 +1,81 @@
+"""Benchmark of the simulated camera on ONE core: milliseconds per frame, by stage and mode.
+
+Prints ONE JSON object. Run: ``python benchmarks/camera_render.py [--frames N]``.
+
+Software OpenGL (llvmpipe through EGL) is limited to one thread (``LP_NUM_THREADS=1``) unless
+the variable is already set, so the numbers are per core. Reported (640 x 480 by default, from
+the 2 m approach point looking at the panel):
+
+* ``frame_ms_<model>``: :meth:`sim.camera.CameraRenderer.render` for each optics model
+  (``beer_lambert`` = default, ``mujoco_fog``, ``clear``), wall clock; ``..._cpu`` by process
+  CPU time (less sensitive to other load on the machine).
+* ``render_pass_ms``: one OpenGL colour + depth pass and read-back alone.
+* ``water_model_ms``: the per-pixel attenuation / veiling-light model alone.
+* ``context_ms``: creating a renderer (OpenGL context, textures).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from iauv_toolbox.config import load_config  # noqa: E402
+from iauv_toolbox.geometry.layout import pose_in_front  # noqa: E402
+from iauv_toolbox.types import NedPose  # noqa: E402
+from sim import Simulator  # noqa: E402
+from sim.camera import CameraRenderer, underwater_image  # noqa: E402
+
+
+def _time(f, n: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    f()
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        f()
+    return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=30, help="frames per measurement")
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--height", type=int, default=480)
+    args = ap.parse_args()
+    cfg = load_config(
+        overrides={"vehicle": {"camera": {"width_px": args.width, "height_px": args.height}}}
+    )
+    p, yaw = pose_in_front(cfg.panel, cfg.mission.approach_distance_m)
+    out: dict[str, object] = {
+        "width_px": args.width,
+        "height_px": args.height,
+        "lp_num_threads": os.environ.get("LP_NUM_THREADS"),
+    }
+    with Simulator(cfg, seed=0, camera=False) as sim:
+        sim.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
+        t0 = time.perf_counter()
+        r = CameraRenderer(sim.model, cfg, rng=np.random.default_rng(0))
+        out["context_ms"] = (time.perf_counter() - t0) * 1e3
+        for model in ("beer_lambert", "mujoco_fog", "clear"):
+            r.set_optics(load_config(overrides={"sim": {"optics": {"model": model}}}).sim.optics)
+            wall, cpu = _time(lambda: r.render(sim.data, 0.0), args.frames)
+            out[f"frame_ms_{model}"] = round(wall, 2)
+            out[f"frame_ms_{model}_cpu"] = round(cpu, 2)
+        r.set_optics(cfg.sim.optics)
+        wall, cpu = _time(lambda: r._render_pass(sim.data, depth=True), args.frames)
+        out["render_pass_ms"] = round(wall, 2)
+        rgb = np.ascontiguousarray(r._rgb[::-1])
+        rng = r.render_range(sim.data)
+        wall, cpu = _time(lambda: underwater_image(rgb, rng, cfg.sim.optics), args.frames)
+        out["water_model_ms"] = round(wall, 2)
+        r.close()
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
