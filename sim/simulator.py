@@ -177,6 +177,7 @@ class Simulator:
         # --- optional parts built by the world helpers -------------------------------------
         self._renderer: Any = None
         self._truth_fast: bool | None = None
+        self._current_override: FloatArray | None = None
         self._contacts = ContactMonitor(self.model, self.cfg)
         self.rejected_commands = 0
         """Commands refused by :meth:`command` (wrong type or length)."""
@@ -271,6 +272,8 @@ class Simulator:
         if self._renderer is not None and hasattr(self._renderer, "_rng"):
             self._renderer._rng = self._camera_rng  # pixel noise re-seeded with the run
         self.current = WaterCurrent(self.cfg.sim.current, np.random.default_rng(s_current))
+        if self._current_override is not None:
+            self.current.set_constant(self._current_override)
         self.perturbation: PerturbationThruster | None = None
         if self.perturbation_enabled:
             self.perturbation = PerturbationThruster(
@@ -400,9 +403,16 @@ class Simulator:
         self._external = wrench.as_array()
         self._external_l = self._external.tolist()
 
-    def set_current(self, ned_m_s: ArrayLike) -> None:
-        """Override the constant part of the water current [m/s] NED (from the next tick)."""
-        self.current.set_constant(ned_m_s)
+    def set_current(self, ned_m_s: ArrayLike | None) -> None:
+        """Override the constant part of the water current [m/s] NED, from the next tick and
+        across resets; ``None`` returns to ``cfg.sim.current.constant_ned_m_s``."""
+        if ned_m_s is None:
+            self._current_override = None
+            self.current.set_constant(self.cfg.sim.current.constant_ned_m_s)
+            return
+        v = np.array(ned_m_s, dtype=np.float64)
+        self.current.set_constant(v)  # validates shape and finiteness
+        self._current_override = v
 
     def water_velocity_ned_m_s(self) -> FloatArray:
         """Current plus perturbation jet at the vehicle, as used at the last tick [m/s] NED."""

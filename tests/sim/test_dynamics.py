@@ -119,10 +119,9 @@ def test_vehicle_moving_with_the_current_feels_no_damping_within_1pc() -> None:
     """Damping acts on the velocity relative to the water: drifting with a 0.2 m/s current
     at the current's speed, the vehicle keeps it (over 20 s)."""
     sim = _sim()
-    sim.set_current([0.0, 0.2, 0.0])
+    sim.set_current([0.0, 0.2, 0.0])  # kept across the reset
     start = NedPose(6.0, 1.5, 2.5)
     sim.reset(start, BodyTwist(v_m_s=0.2))
-    sim.set_current([0.0, 0.2, 0.0])
     sim.advance(20.0)
     st = sim.true_state()
     assert st.twist.v_m_s == pytest.approx(0.2, rel=0.01)
