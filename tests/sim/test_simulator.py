@@ -157,3 +157,27 @@ def test_true_panel_pose_is_the_configured_target_centre(sim: Simulator) -> None
     p = sim.true_panel_pose()
     assert (p.north_m, p.east_m, p.down_m) == (pp.north_m, pp.east_m, pp.down_m)
     assert p.yaw_rad == pytest.approx(math.radians(pp.yaw_deg))
+
+
+def test_collision_broad_phase_changes_nothing_against_always_on_contacts() -> None:
+    """Pushed 40 N from 1.6 m in front of the panel into the funnels (passing from open water,
+    where the broad phase switches collision detection off, into contact) for 10 s: the run with the simulator's conservative broad phase equals one
+    with MuJoCo collision detection on at every step (to 1e-9 m / rad)."""
+    from iauv_toolbox.geometry.layout import pose_in_front
+
+    def run(always_on: bool) -> np.ndarray:
+        cfg = load_config()
+        s = Simulator(cfg, seed=2, camera=False)
+        if always_on:
+            s._contacts_needed = lambda p, v: True  # type: ignore[method-assign]
+        p, yaw = pose_in_front(cfg.panel, 1.6)
+        s.reset(NedPose(float(p[0]), float(p[1]) + 0.02, float(p[2]), 0.0, 0.0, yaw))
+        s.set_external_wrench(BodyWrench(x_n=40.0))
+        s.advance(0.1)
+        assert s._collide is always_on  # open water: off unless forced on
+        s.advance(10.0)
+        st = s.true_state()
+        assert s.contact_report().probes_in_funnel_contact == 3  # it did reach the funnels
+        return np.concatenate([st.pose.position, st.pose.rpy])
+
+    assert run(False) == pytest.approx(run(True), abs=1e-9)
