@@ -40,11 +40,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser(
         "sim-demo",
         help="drive the simulated vehicle with thrust patterns; plot trajectory and a camera frame",
-        description=__doc__.split("\n\n")[0] if __doc__ else None,
+        description=(
+            "Drive the simulated Girona 500 with fixed thrust patterns (no estimator, no "
+            "controller) and write trajectory.png, camera_approach.png, camera_last.png and "
+            "summary.json to --out; prints the summary."
+        ),
     )
     p.add_argument("--config", metavar="FILE", help="configuration YAML (default: built-in)")
     p.add_argument("--seconds", type=float, default=60.0, help="simulated time [s] (default 60)")
-    p.add_argument("--out", metavar="DIR", default="runs/sim_demo", help="output folder")
+    p.add_argument(
+        "--out", metavar="DIR", default="runs/sim_demo", help="output folder (runs/sim_demo)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of current, sensors, perturbation")
     p.add_argument(
         "--perturbation", action="store_true", help="switch the §7 perturbation thruster on"
