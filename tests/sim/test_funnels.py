@@ -15,7 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from iauv_toolbox.config import Config
+from iauv_toolbox.config import Config, load_config
 from iauv_toolbox.geometry.layout import docked_distance_m, panel_frame, pose_in_front
 from iauv_toolbox.geometry.rotations import rot_z
 from iauv_toolbox.types import BodyWrench, NedPose
@@ -110,3 +110,18 @@ def test_seated_probes_stay_seated_against_a_10N_lateral_push(sim: Simulator, cf
     sim.set_external_wrench(BodyWrench(x_n=PUSH_N, y_n=10.0))
     sim.advance(sim.clock_s() + 3.0)
     assert sim.contact_report().all_seated
+
+
+def test_probes_jam_when_friction_exceeds_cot_of_wall_angle_by_30pct() -> None:
+    """Friction 1.3 x cot(half-angle) (REFERENCE §3: a probe slides only while mu < cot of the
+    wall angle): from the same 0.8 x mouth radius start the tips stick on the cone walls,
+    more than 2 cm short of the throats."""
+    base = Config()
+    alpha = base.panel.funnel_geometry.half_angle_rad(base.vehicle.probes[0].radius_m)
+    mu = 1.3 / math.tan(alpha)
+    cfg = load_config(overrides={"panel": {"funnel_geometry": {"friction": mu}}})
+    with Simulator(cfg, seed=0, camera=False) as s:
+        push(s, tip_offset_pose(cfg, (0.8 * cfg.panel.funnel_geometry.mouth_radius_m, 0.0), 1.0))
+        rep = s.contact_report()
+    assert not rep.all_seated
+    assert all(p.axial_offset_m < -0.02 for p in rep.probes)
