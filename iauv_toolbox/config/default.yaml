@@ -450,7 +450,7 @@ perception:
   # ORB feature extraction.
   orb:
     # Maximum number of keypoints extracted from a camera image [-].
-    image_features: 1200
+    image_features: 1000
     # Maximum number of keypoints extracted from each template scale [-].
     template_features_per_scale: 150
     # Ratio between ORB pyramid levels [-].
@@ -469,7 +469,7 @@ perception:
     # Template widths the features are computed at [px]. Together with the image pyramid they
     # must cover the target's size in the image over the whole approach: ~60 px at 4 m to
     # ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera.
-    widths_px: [800, 560, 400, 280, 200, 140, 100, 70]
+    widths_px: [800, 500, 312, 195, 122, 76]
     # A template yielding fewer keypoints in total is rejected as featureless [-].
     min_keypoints: 40
   # Matching and homography.
@@ -487,6 +487,9 @@ perception:
     min_inliers: 12
     # Minimum fraction of matches that are homography inliers [-].
     min_inlier_ratio: 0.15
+    # Robust homography estimator: OpenCV's RANSAC, or a USAC variant (MAGSAC++ is robust
+    # to many outliers and ~5x faster than RANSAC on a far target's matches) [-].
+    robust_method: usac_magsac
     # RANSAC reprojection threshold [px].
     ransac_threshold_px: 3.0
     # RANSAC iteration cap [-].
@@ -512,6 +515,17 @@ perception:
     margin: 0.4
     # ORB keypoints extracted from the enlarged region [-].
     features: 500
+  # Frame-to-frame prior.
+  tracking:
+    # Track between frames in :meth:`PanelDetector.detect`.
+    enabled: true
+    # The prior is used for frames stamped at most this long after the last detection [s].
+    max_age_s: 0.5
+    # The search region is the last projected target grown by this fraction of its size on
+    # each side [-].
+    region_margin: 0.6
+    # Template scales between last width / window and last width x window are matched [-].
+    scale_window: 2.0
   # Photometric refinement and verification.
   refinement:
     # Refine the feature homography with ECC (cv2.findTransformECC) before the final PnP.

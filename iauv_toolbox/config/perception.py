@@ -9,6 +9,8 @@ to the estimator. The target's metric size and template file are in ``panel.targ
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, model_validator
 
 from .base import StrictModel
@@ -17,7 +19,7 @@ from .base import StrictModel
 class OrbConfig(StrictModel):
     """ORB feature extraction (Rublee et al. 2011), same settings for template and image."""
 
-    image_features: int = Field(1200, ge=50, le=20000)
+    image_features: int = Field(1000, ge=50, le=20000)
     """Maximum number of keypoints extracted from a camera image [-]."""
     template_features_per_scale: int = Field(150, ge=20, le=5000)
     """Maximum number of keypoints extracted from each template scale [-]."""
@@ -37,7 +39,7 @@ class OrbConfig(StrictModel):
 class TemplateConfig(StrictModel):
     """How the template image is turned into features at several scales (an image pyramid)."""
 
-    widths_px: tuple[int, ...] = (800, 560, 400, 280, 200, 140, 100, 70)
+    widths_px: tuple[int, ...] = (800, 500, 312, 195, 122, 76)
     """Template widths the features are computed at [px]. Together with the image pyramid they
     must cover the target's size in the image over the whole approach: ~60 px at 4 m to
     ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera."""
@@ -67,6 +69,9 @@ class MatchingConfig(StrictModel):
     """Minimum RANSAC homography inliers [-]."""
     min_inlier_ratio: float = Field(0.15, gt=0.0, le=1.0)
     """Minimum fraction of matches that are homography inliers [-]."""
+    robust_method: Literal["ransac", "usac_magsac", "usac_fast", "usac_default"] = "usac_magsac"
+    """Robust homography estimator: OpenCV's RANSAC, or a USAC variant (MAGSAC++ is robust
+    to many outliers and ~5x faster than RANSAC on a far target's matches) [-]."""
     ransac_threshold_px: float = Field(3.0, gt=0.0)
     """RANSAC reprojection threshold [px]."""
     ransac_max_iters: int = Field(2000, ge=10)
@@ -96,6 +101,23 @@ class ZoomConfig(StrictModel):
     """Margin added around the projected target, as a fraction of its size [-]."""
     features: int = Field(500, ge=50)
     """ORB keypoints extracted from the enlarged region [-]."""
+
+
+class TrackingConfig(StrictModel):
+    """Use the last detection as a prior: match only in the region where the target was and
+    only against template scales near its last size (several times cheaper, fewer false
+    matches). Falls back to the full search on the same frame when the tracked search fails.
+    Time is the frames' stamps, never the wall clock."""
+
+    enabled: bool = True
+    """Track between frames in :meth:`PanelDetector.detect`."""
+    max_age_s: float = Field(0.5, gt=0.0)
+    """The prior is used for frames stamped at most this long after the last detection [s]."""
+    region_margin: float = Field(0.6, ge=0.0, le=5.0)
+    """The search region is the last projected target grown by this fraction of its size on
+    each side [-]."""
+    scale_window: float = Field(2.0, gt=1.0, le=8.0)
+    """Template scales between last width / window and last width x window are matched [-]."""
 
 
 class RefinementConfig(StrictModel):
@@ -195,6 +217,8 @@ class PerceptionConfig(StrictModel):
     """Matching and homography."""
     zoom: ZoomConfig = ZoomConfig()
     """Zoomed second pass for far targets."""
+    tracking: TrackingConfig = TrackingConfig()
+    """Frame-to-frame prior."""
     refinement: RefinementConfig = RefinementConfig()
     """Photometric refinement and verification."""
     plausibility: PlausibilityConfig = PlausibilityConfig()

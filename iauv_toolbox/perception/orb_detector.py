@@ -102,6 +102,15 @@ class DetectionDebug:
         return int(self.inlier_mask.sum())
 
 
+#: config name -> OpenCV robust estimator flag
+_ROBUST = {
+    "ransac": cv2.RANSAC,
+    "usac_magsac": cv2.USAC_MAGSAC,
+    "usac_fast": cv2.USAC_FAST,
+    "usac_default": cv2.USAC_DEFAULT,
+}
+
+
 def ratio_test(
     knn: Sequence[Sequence[cv2.DMatch]],
     template_points_m: FloatArray,
@@ -166,6 +175,9 @@ class PanelDetector:
         self.rejections: Counter[str] = Counter()
         self.n_detections = 0
         self._zoom_orb: cv2.ORB | None = None
+        self._prior: tuple[float, tuple[int, ...], FloatArray] | None = None
+        self._subsets: dict[tuple[int, ...], tuple[NDArray[np.uint8], NDArray[np.int64]]] = {}
+        self.tracking_fallbacks = 0
         self._ecc_cache: dict[int, tuple[NDArray[np.float32], FloatArray]] = {}
 
     @classmethod
@@ -182,7 +194,7 @@ class PanelDetector:
 
         The covariance is that of ``[position_body_m, rpy_body_rad]``.
         """
-        res = self.detect_in_camera(frame.image, frame.K)
+        res = self.detect_in_camera(frame.image, frame.K, stamp_s=frame.stamp_s)
         if res is None:
             return None
         p_body, rpy_body = pz.panel_in_body(
@@ -218,13 +230,18 @@ class PanelDetector:
             reprojection_error_px=res.reprojection_rms_px,
         )
 
-    def detect_in_camera(self, image: ArrayLike, K: ArrayLike) -> CameraPanelPose | None:
+    def detect_in_camera(
+        self, image: ArrayLike, K: ArrayLike, stamp_s: float | None = None
+    ) -> CameraPanelPose | None:
         """Panel pose in the camera's optical frame from an undistorted image, or ``None``.
 
         Parameters
         ----------
         image : (H, W, 3) RGB or (H, W) grey uint8 image.
         K : (3, 3) intrinsic matrix of that image.
+        stamp_s : exposure time [s]; with it, a detection at most ``tracking.max_age_s``
+            older (same image size) is used as a prior (see ``TrackingConfig``); ``None``
+            searches the whole image against all template scales.
 
         Raises
         ------
@@ -249,7 +266,31 @@ class PanelDetector:
         gray = to_gray(img)
         dbg = DetectionDebug()
         self.last_debug = dbg
-        return self._detect(gray, Km, dbg)
+        tr = self.cfg.tracking
+        prior = self._prior
+        res = None
+        if (
+            tr.enabled
+            and stamp_s is not None
+            and prior is not None
+            and prior[1] == gray.shape
+            and 0.0 <= stamp_s - prior[0] <= tr.max_age_s
+        ):
+            res = self._detect(gray, Km, dbg, prior=prior[2])
+            if res is None:
+                self.tracking_fallbacks += 1
+                dbg = DetectionDebug()
+                self.last_debug = dbg
+        if res is None:
+            res = self._detect(gray, Km, dbg)
+        if res is not None and stamp_s is not None:
+            quad = pz.project(Km, res.rvec, res.tvec, self.template.corners_panel_m())
+            self._prior = (float(stamp_s), gray.shape, quad)
+        return res
+
+    def reset_tracking(self) -> None:
+        """Forget the last detection (the next frame is searched in full)."""
+        self._prior = None
 
     # -- pipeline -----------------------------------------------------------------------
 
@@ -257,16 +298,60 @@ class PanelDetector:
         self.last_debug.reason = reason
         self.rejections[key] += 1
 
+    def _prior_region(
+        self, quad_px: FloatArray, size: tuple[int, int]
+    ) -> tuple[tuple[int, int, int, int], NDArray[np.int64]] | None:
+        """Search box (x0, y0, x1, y1) and template subset from the last projected target."""
+        tr, tpl = self.cfg.tracking, self.template
+        w_img, h_img = size
+        lo, hi = quad_px.min(axis=0), quad_px.max(axis=0)
+        pad = tr.region_margin * (hi - lo)
+        x0, y0 = (int(max(0, v)) for v in np.floor(lo - pad))
+        x1 = int(min(w_img, np.ceil(hi[0] + pad[0])))
+        y1 = int(min(h_img, np.ceil(hi[1] + pad[1])))
+        if x1 - x0 < 32 or y1 - y0 < 32:
+            return None
+        width_px = max(
+            float(np.linalg.norm(quad_px[1] - quad_px[0])),
+            float(np.linalg.norm(quad_px[2] - quad_px[3])),
+        )
+        widths = np.array(tpl.widths_px, dtype=np.float64)
+        keep = tuple(
+            int(i)
+            for i in np.flatnonzero(
+                (widths >= width_px / tr.scale_window) & (widths <= width_px * tr.scale_window)
+            )
+        )
+        if not keep:
+            keep = (int(np.argmin(np.abs(widths - width_px))),)
+        hit = self._subsets.get(keep)
+        if hit is None:
+            idx = np.flatnonzero(np.isin(tpl.scale_index, keep)).astype(np.int64)
+            hit = (np.ascontiguousarray(tpl.descriptors[idx]), idx)
+            self._subsets[keep] = hit
+        return (x0, y0, x1, y1), hit[1]
+
     def _detect(
-        self, gray: NDArray[np.uint8], K: FloatArray, dbg: DetectionDebug
+        self,
+        gray: NDArray[np.uint8],
+        K: FloatArray,
+        dbg: DetectionDebug,
+        prior: FloatArray | None = None,
     ) -> CameraPanelPose | None:
         cfg, tpl = self.cfg, self.template
         m, pl = cfg.matching, cfg.plausibility
         h_img, w_img = gray.shape
         size = (w_img, h_img)
 
-        # 1-3. features, matches, RANSAC homography on the whole image
-        stage = self._match(gray, self._orb, dbg)
+        # 1-3. features, matches, RANSAC homography (whole image, or around the prior)
+        if prior is not None:
+            region = self._prior_region(prior, size)
+            if region is None:
+                return None
+            (x0, y0, x1, y1), subset = region
+            stage = self._match(gray[y0:y1, x0:x1], self._orb, dbg, 1.0, (x0, y0), subset=subset)
+        else:
+            stage = self._match(gray, self._orb, dbg)
         if isinstance(stage, str):
             return None
         H, obj, uv, inl = stage
@@ -377,16 +462,18 @@ class PanelDetector:
         scale: float = 1.0,
         offset_px: tuple[float, float] = (0.0, 0.0),
         record: bool = True,
+        subset: NDArray[np.int64] | None = None,
     ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]] | str:
         """ORB + ratio-test matching + RANSAC homography on ``gray``.
 
         ``gray`` may be a region of the image enlarged by ``scale`` whose top-left pixel
-        is at ``offset_px`` in the image; returned pixels are image pixels. Returns
+        is at ``offset_px`` in the image; returned pixels are image pixels. ``subset``
+        restricts the template to those keypoint indices. Returns
         ``(H, obj (N, 3), uv (N, 2), inlier mask)`` or the reason it failed.
         """
         m, tpl = self.cfg.matching, self.template
         kps, desc = orb.detectAndCompute(gray, None)
-        uv_all = np.array([k.pt for k in kps], dtype=np.float64).reshape(-1, 2)
+        uv_all = np.asarray(cv2.KeyPoint_convert(kps), dtype=np.float64).reshape(-1, 2)
         # region pixel -> image pixel (pixel centres at integers)
         uv_all = (uv_all + 0.5) / scale - 0.5 + np.asarray(offset_px)
         if record:
@@ -396,13 +483,20 @@ class PanelDetector:
             if record:
                 self._reject(f"only {len(kps)} keypoints in the image", "few_keypoints")
             return "few keypoints"
+        if subset is None:
+            train, points = tpl.descriptors, tpl.points_panel_m
+        else:
+            train = tpl.descriptors[subset]
+            points = tpl.points_panel_m[subset]
         q_idx, t_idx = ratio_test(
-            self._matcher.knnMatch(desc, tpl.descriptors, k=2),
-            tpl.points_panel_m,
+            self._matcher.knnMatch(desc, train, k=2),
+            points,
             m.ratio,
             m.same_place_tol_m,
             m.same_place_max_distance,
         )
+        if subset is not None:
+            t_idx = subset[t_idx]
         uv = uv_all[q_idx].reshape(-1, 2)
         obj = tpl.points_panel_m[t_idx].reshape(-1, 3)
         dbg.matched_image_px = uv
@@ -417,7 +511,7 @@ class PanelDetector:
         H, mask = cv2.findHomography(
             obj[:, 1:],
             uv,
-            cv2.RANSAC,
+            _ROBUST[m.robust_method],
             m.ransac_threshold_px,
             maxIters=m.ransac_max_iters,
             confidence=m.ransac_confidence,
@@ -542,13 +636,36 @@ class PanelDetector:
         width_in_image = max(np.linalg.norm(quad[1] - quad[0]), np.linalg.norm(quad[2] - quad[3]))
         tw = int(np.clip(round(width_in_image), r.min_template_width_px, r.max_template_width_px))
         T, A = self._ecc_template(tw)
-        W0 = (H0 @ A).astype(np.float32)
+        # ECC works on the target's box only, resampled to the template's scale: the cost no
+        # longer grows with the image, and a large close-up target is not aliased
+        w, h = size
+        m_px = r.max_corner_shift_px + 4.0
+        x0 = int(np.clip(np.floor(quad[:, 0].min() - m_px), 0, w - 1))
+        y0 = int(np.clip(np.floor(quad[:, 1].min() - m_px), 0, h - 1))
+        x1 = int(np.clip(np.ceil(quad[:, 0].max() + m_px), x0 + 1, w))
+        y1 = int(np.clip(np.ceil(quad[:, 1].max() + m_px), y0 + 1, h))
+        s = min(1.0, tw / max(width_in_image, 1.0))
+        crop = gray[y0:y1, x0:x1]
+        if s < 1.0:
+            crop = cv2.resize(
+                crop,
+                (max(8, round((x1 - x0) * s)), max(8, round((y1 - y0) * s))),
+                interpolation=cv2.INTER_AREA,
+            )
+        if min(crop.shape) < 8:
+            return "target box too small for the refinement"
+        sx, sy = crop.shape[1] / (x1 - x0), crop.shape[0] / (y1 - y0)
+        # image pixel -> crop pixel (pixel centres at integers)
+        C = np.array(
+            [[sx, 0.0, 0.5 * sx - 0.5 - sx * x0], [0.0, sy, 0.5 * sy - 0.5 - sy * y0], [0, 0, 1.0]]
+        )
+        W0 = (C @ H0 @ A).astype(np.float32)
         W0 /= W0[2, 2]
         g = r.gauss_filter_px if r.gauss_filter_px % 2 == 1 else r.gauss_filter_px + 1
         try:
             rho, W = cv2.findTransformECC(  # type: ignore[call-overload]
                 T,
-                gray.astype(np.float32),
+                crop.astype(np.float32),
                 W0,
                 cv2.MOTION_HOMOGRAPHY,
                 (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, r.iterations, r.epsilon),
@@ -560,7 +677,7 @@ class PanelDetector:
         if not np.isfinite(rho) or rho < r.min_correlation:
             self.last_debug.correlation = float(rho)
             return f"template correlation {rho:.2f} < {r.min_correlation} (not the target)"
-        H1 = W.astype(np.float64) @ np.linalg.inv(A)
+        H1 = np.linalg.inv(C) @ W.astype(np.float64) @ np.linalg.inv(A)
         if not np.all(np.isfinite(H1)):
             return "ECC diverged"
         # sample points of the refined homography inside the image, PnP on them
@@ -572,7 +689,6 @@ class PanelDetector:
         yz = np.column_stack([ys.ravel(), zs.ravel()])
         p0 = cv2.perspectiveTransform(yz.reshape(-1, 1, 2), H0).reshape(-1, 2)
         p1 = cv2.perspectiveTransform(yz.reshape(-1, 1, 2), H1).reshape(-1, 2)
-        w, h = size
         inside = (p0[:, 0] >= 0) & (p0[:, 0] < w) & (p0[:, 1] >= 0) & (p0[:, 1] < h)
         if inside.sum() < 4:
             return "too few refined points in view"
