@@ -195,8 +195,13 @@ class Simulator:
         return self._renderer
 
     def _broadphase_setup(self) -> None:
-        """World AABBs of collidable static geoms and the vehicle's bounding radius."""
+        """World AABBs of collidable static geoms and the vehicle's bounding radius.
+
+        The boxes are computed once: if anything but the vehicle can move (a joint on another
+        body), the broad phase is switched off and MuJoCo collides at every step.
+        """
         m, d = self.model, self.data
+        self._broadphase_ok = bool(np.all(m.jnt_bodyid == self._body))
         mujoco.mj_forward(m, d)
         veh = m.geom_bodyid == self._body
         world_coll = (~veh) & ((m.geom_contype != 0) | (m.geom_conaffinity != 0))
@@ -222,6 +227,8 @@ class Simulator:
         sphere; it shrinks by the largest distance any vehicle point can travel per tick and is
         recomputed from the world boxes only when it runs low.
         """
+        if not self._broadphase_ok:
+            return True
         travel = speed_m_s * self._tick_s + _BROADPHASE_MARGIN_M
         self._clear_m -= speed_m_s * self._tick_s
         if self._clear_m > travel:
