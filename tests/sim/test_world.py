@@ -25,7 +25,6 @@ from sim.mjcf_world import (
     world_xml,
 )
 
-
 MjPair = tuple[mujoco.MjModel, mujoco.MjData]
 
 
