@@ -360,9 +360,9 @@ estimation:
   # depend on how often the filter predicts.
   acceleration_noise_psd: [0.01, 0.01, 0.01]
   # Extra random walk on the NED position [m^2/s], beyond the paper's model: covers the
-  # dead-reckoning drift that DVL scale-factor error and AHRS heading bias cause and white
-  # velocity noise does not (0 = the paper's eq. 5 alone).
-  position_noise_psd: [0.0005, 0.0005, 0.0005]
+  # dead-reckoning drift that DVL scale-factor error (0.4 %) and AHRS heading bias (0.5 deg)
+  # cause at ~0.5 m/s and white velocity noise does not (0 = the paper's eq. 5 alone).
+  position_noise_psd: [0.0002, 0.0002, 0.0002]
   # Standard deviation of the zero initial velocity, per axis [m/s].
   initial_velocity_sigma_m_s: 0.2
   # A GPS fix initialises the filter with a depth reading at most this old [s].
@@ -381,11 +381,13 @@ estimation:
   usbl_transceiver_ned_m: [0.5, 4.0, 0.5]
   # DVL velocity noise, per axis [m/s].
   dvl_sigma_m_s: 0.01
-  # Uncertainty of the AHRS roll, pitch, yaw used as input, noise plus heading bias [rad].
+  # Uncertainty of the AHRS roll, pitch, yaw used as input, noise plus heading bias [rad]
+  # (sensors: 0.1 deg roll/pitch, 0.5 deg heading noise + 0.5 deg heading bias = 0.012 rad).
   # Propagated into the landmark updates (the paper takes the attitude as exact).
-  ahrs_attitude_sigma_rad: [0.005, 0.005, 0.02]
-  # AHRS angular-rate noise (enters the DVL lever-arm correction) [rad/s].
-  ahrs_rate_sigma_rad_s: 0.01
+  ahrs_attitude_sigma_rad: [0.003, 0.003, 0.015]
+  # AHRS angular-rate noise plus bias (sensors: 0.2 + 0.05 deg/s); enters the DVL lever-arm
+  # correction [rad/s].
+  ahrs_rate_sigma_rad_s: 0.005
   # No attitude for longer than this = stale AHRS: reported, DVL and landmark updates
   # that need the attitude are skipped [s].
   ahrs_timeout_s: 0.5

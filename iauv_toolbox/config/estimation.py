@@ -86,12 +86,21 @@ class LandmarkConfig(StrictModel):
 
 
 class EstimationConfig(StrictModel):
-    """EKF-SLAM navigation filter (paper §4)."""
+    """EKF-SLAM navigation filter (paper §4).
+
+    The noise defaults were calibrated so the filter is consistent (NEES inside its 95 %
+    chi-square bounds over 50 Monte-Carlo runs) on the simulator's sensor models with their
+    default noise and biases; see tests/estimation/test_ekf_consistency.py.
+    """
 
     acceleration_noise_psd: Vec3 = (0.01, 0.01, 0.01)
     """Spectral density q of the white acceleration noise of the constant-velocity model, body
     axes [m^2/s^3]. eq. (4) uses sigma_n^2 = q / dt so the noise added over a time span does not
     depend on how often the filter predicts."""
+    position_noise_psd: Vec3 = (2e-4, 2e-4, 2e-4)
+    """Extra random walk on the NED position [m^2/s], beyond the paper's model: covers the
+    dead-reckoning drift that DVL scale-factor error (0.4 %) and AHRS heading bias (0.5 deg)
+    cause at ~0.5 m/s and white velocity noise does not (0 = the paper's eq. 5 alone)."""
     initial_velocity_sigma_m_s: float = Field(0.2, gt=0)
     """Standard deviation of the zero initial velocity, per axis [m/s]."""
     init_depth_max_age_s: float = Field(1.0, gt=0)
@@ -110,11 +119,13 @@ class EstimationConfig(StrictModel):
     """Where the USBL head is (for the slant range), NED [m]."""
     dvl_sigma_m_s: float = Field(0.01, gt=0)
     """DVL velocity noise, per axis [m/s]."""
-    ahrs_attitude_sigma_rad: Vec3 = (0.005, 0.005, 0.02)
-    """Uncertainty of the AHRS roll, pitch, yaw used as input, noise plus heading bias [rad].
+    ahrs_attitude_sigma_rad: Vec3 = (0.003, 0.003, 0.015)
+    """Uncertainty of the AHRS roll, pitch, yaw used as input, noise plus heading bias [rad]
+    (sensors: 0.1 deg roll/pitch, 0.5 deg heading noise + 0.5 deg heading bias = 0.012 rad).
     Propagated into the landmark updates (the paper takes the attitude as exact)."""
-    ahrs_rate_sigma_rad_s: float = Field(0.01, gt=0)
-    """AHRS angular-rate noise (enters the DVL lever-arm correction) [rad/s]."""
+    ahrs_rate_sigma_rad_s: float = Field(0.005, gt=0)
+    """AHRS angular-rate noise plus bias (sensors: 0.2 + 0.05 deg/s); enters the DVL lever-arm
+    correction [rad/s]."""
     ahrs_timeout_s: float = Field(0.5, gt=0)
     """No attitude for longer than this = stale AHRS: reported, DVL and landmark updates
     that need the attitude are skipped [s]."""
@@ -129,7 +140,7 @@ class EstimationConfig(StrictModel):
     rejection_log_length: int = Field(100, ge=1)
     """How many recent rejection messages ``stats`` keeps [-]."""
 
-    _nn_q = field_validator("acceleration_noise_psd")(nonnegative_each)
+    _nn_q = field_validator("acceleration_noise_psd", "position_noise_psd")(nonnegative_each)
     _pos_att = field_validator("ahrs_attitude_sigma_rad")(positive_each)
 
     @model_validator(mode="after")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import cast
 
 import numpy as np
@@ -40,10 +41,12 @@ VEL = slice(3, 6)
 _I3 = np.eye(3)
 _Z3 = np.zeros((3, 3))
 
-GPS_COLS: IntArray = np.array([0, 1], dtype=np.intp)
-DEPTH_COLS: IntArray = np.array([2], dtype=np.intp)
-USBL_COLS: IntArray = np.array([0, 1, 2], dtype=np.intp)
-DVL_COLS: IntArray = np.array([3, 4, 5], dtype=np.intp)
+Cols = IntArray | slice
+"""State indices where an observation matrix is non-zero (a slice when contiguous: faster)."""
+GPS_COLS: Cols = slice(0, 2)
+DEPTH_COLS: Cols = slice(2, 3)
+USBL_COLS: Cols = slice(0, 3)
+DVL_COLS: Cols = slice(3, 6)
 
 
 def landmark_offset(slot: int) -> int:
@@ -94,7 +97,12 @@ def process_noise(q_psd: FloatArray, dt: float) -> FloatArray:
 
 
 def predict(
-    x: FloatArray, P: FloatArray, R_wb: FloatArray, dt: float, q_psd: FloatArray
+    x: FloatArray,
+    P: FloatArray,
+    R_wb: FloatArray,
+    dt: float,
+    q_psd: FloatArray,
+    position_psd: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Constant-velocity prediction, eq. (2)-(5); landmarks static.
 
@@ -104,6 +112,9 @@ def predict(
     R_wb : (3, 3) body -> NED rotation (AHRS attitude at the predicted time, eq. 3's R(phi theta psi)).
     dt : period [s], >= 0 (0 returns copies).
     q_psd : (3,) acceleration noise spectral density per body axis [m^2/s^3].
+    position_psd : (3,) optional extra NED position random walk [m^2/s] added as
+        ``diag(position_psd) dt`` (not in the paper: it covers dead-reckoning drift from DVL
+        scale-factor and heading-bias errors that white velocity noise does not). None = 0.
 
     Returns
     -------
@@ -115,11 +126,13 @@ def predict(
     if dt <= 0.0:
         return x, P
     A, W = cv_jacobians(R_wb, dt)
-    Q = process_noise(q_psd, dt)
     # eq. (3): p_k = p_{k-1} + R v_{k-1} t ; v_k = v_{k-1}; l_k = l_{k-1}
     x[POS] += R_wb @ x[VEL] * dt
-    # eq. (5): P = A P A' + W Q W'  (block form: landmark block unchanged)
-    Pvv = A @ P[:6, :6] @ A.T + W @ Q @ W.T
+    # eq. (5): P = A P A' + W Q W'  (block form: landmark block unchanged; Q = diag(q / dt),
+    # eq. 4, applied as a column scaling of W)
+    Pvv = A @ P[:6, :6] @ A.T + (W * (q_psd / dt)) @ W.T
+    if position_psd is not None:
+        Pvv[0:3, 0:3] += np.diag(position_psd * dt)
     P[:6, :6] = 0.5 * (Pvv + Pvv.T)
     if P.shape[0] > VEHICLE_DIM:
         Pvl = A @ P[:6, 6:]
@@ -133,37 +146,45 @@ def predict(
 
 @dataclass(frozen=True)
 class Innovation:
-    """Innovation of one update: ``y`` (m,), ``S`` (m, m), ``PHt`` = P H' (n, m), NIS ``d2``."""
+    """Innovation of one update: ``y`` (m,), ``S`` (m, m) and its inverse, ``PHt`` = P H' (n, m),
+    and the squared Mahalanobis distance ``d2`` = y' S^-1 y."""
 
     y: FloatArray
     S: FloatArray
+    S_inv: FloatArray
     PHt: FloatArray
     d2: float
 
 
 def innovation(
-    P: FloatArray, y: FloatArray, cols: IntArray, Hc: FloatArray, R: FloatArray
+    P: FloatArray, y: FloatArray, cols: Cols, Hc: FloatArray | None, R: FloatArray
 ) -> Innovation:
     """S = H P H' + R and the squared Mahalanobis distance y' S^-1 y.
 
     Parameters
     ----------
     P : (n, n); y : (m,) innovation z - h(x); cols : (k,) state indices where H is non-zero;
-    Hc : (m, k) those columns of H; R : (m, m) measurement noise.
+    Hc : (m, k) those columns of H, or None for a selection (H[:, cols] = I);
+    R : (m, m) measurement noise.
     """
-    PHt = P[:, cols] @ Hc.T  # P H'
-    S = Hc @ PHt[cols, :] + R  # S = H P H' + R
+    if Hc is None:
+        PHt = P[:, cols]  # P H' for a selection H
+        S = PHt[cols, :] + R
+    else:
+        PHt = P[:, cols] @ Hc.T  # P H'
+        S = Hc @ PHt[cols, :] + R  # S = H P H' + R
     S = 0.5 * (S + S.T)
-    d2 = float(y @ np.linalg.solve(S, y))
-    return Innovation(y=y, S=S, PHt=PHt, d2=d2)
+    S_inv = np.linalg.inv(S)  # m <= 6: one small inverse serves the gate and the gain
+    d2 = float(y @ S_inv @ y)
+    return Innovation(y=y, S=S, S_inv=S_inv, PHt=PHt, d2=d2)
 
 
 def joseph_update(
     x: FloatArray,
     P: FloatArray,
     inn: Innovation,
-    cols: IntArray,
-    Hc: FloatArray,
+    cols: Cols,
+    Hc: FloatArray | None,
     R: FloatArray,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Kalman update eq. (7)-(9) in Joseph form for a column-sparse H.
@@ -172,26 +193,37 @@ def joseph_update(
     -------
     x, P, K : posterior state (n,), covariance (n, n) (symmetric) and gain (n, m).
     """
-    K = cast(FloatArray, np.linalg.solve(inn.S, inn.PHt.T).T)  # eq. (7): K = P H' (H P H' + R)^-1
+    K = cast(FloatArray, inn.PHt @ inn.S_inv)  # eq. (7): K = P H' (H P H' + R)^-1
     x = x + K @ inn.y  # eq. (8): x = x + K (z - H x)
     M = P - K @ inn.PHt.T  # (I - K H) P
     # eq. (9) in Joseph form: P = (I - K H) P (I - K H)' + K R K'
-    P = M - (M[:, cols] @ Hc.T) @ K.T + K @ R @ K.T
+    #                          = M - (M H' - K R) K'
+    MHt = M[:, cols] if Hc is None else M[:, cols] @ Hc.T
+    P = M - (MHt - K @ R) @ K.T
     P = 0.5 * (P + P.T)
     return x, P, K
 
 
-def dense_H(cols: IntArray, Hc: FloatArray, n: int) -> FloatArray:
-    """The full (m, n) observation matrix of a column-sparse ``(cols, Hc)``."""
-    H = np.zeros((Hc.shape[0], n))
-    H[:, cols] = Hc
+def dense_H(cols: Cols, Hc: FloatArray | None, n: int) -> FloatArray:
+    """The full (m, n) observation matrix of a column-sparse ``(cols, Hc)`` (None = identity)."""
+    k = len(range(n)[cols]) if isinstance(cols, slice) else len(cols)
+    block = np.eye(k) if Hc is None else Hc
+    H = np.zeros((block.shape[0], n))
+    H[:, cols] = block
     return H
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b for 3-vectors (np.cross is slow for one pair)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 # --------------------------------------------------------------------------- position, velocity
 
 
-def position_model(kind: str) -> tuple[IntArray, FloatArray]:
+def position_model(kind: str) -> tuple[Cols, FloatArray]:
     """eq. (10)-(11) arranged per sensor: ``(cols, Hc)`` for "gps" (x, y), "depth" (z), "usbl"."""
     if kind == "gps":
         return GPS_COLS, np.eye(2)
@@ -219,9 +251,12 @@ def dvl_measurement(
     -------
     z : (3,) body velocity of the centre [m/s];  R : (3, 3) its covariance [m^2/s^2].
     """
-    z = v_dvl - np.cross(omega, lever_m)
-    Sr = skew(lever_m)
-    R = (sigma_v * sigma_v) * _I3 + (sigma_omega * sigma_omega) * (Sr @ Sr.T)
+    z = v_dvl - _cross(omega, lever_m)
+    # [r]x [r]x' = |r|^2 I - r r'
+    r2 = float(lever_m @ lever_m)
+    R = (sigma_v * sigma_v + sigma_omega * sigma_omega * r2) * _I3 - (
+        sigma_omega * sigma_omega
+    ) * np.outer(lever_m, lever_m)
     return z, R
 
 
@@ -240,6 +275,14 @@ def euler_rate_matrix(rpy: FloatArray) -> FloatArray:
     return np.array([[cps * cth, -sps, 0.0], [sps * cth, cps, 0.0], [-sth, 0.0, 1.0]])
 
 
+def euler_rate_matrix_inv(rpy: FloatArray) -> FloatArray:
+    """E(rpy)^-1 (3, 3) in closed form: d[roll, pitch, yaw] = E^-1 @ omega_world."""
+    _, th, ps = rpy
+    cps, sps = math.cos(ps), math.sin(ps)
+    cth, tth = math.cos(th), math.tan(th)
+    return np.array([[cps / cth, sps / cth, 0.0], [-sps, cps, 0.0], [cps * tth, sps * tth, 1.0]])
+
+
 def compose_orientation(
     att_rpy: FloatArray, R_wb: FloatArray, rpy_body: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -250,7 +293,7 @@ def compose_orientation(
     """
     R_b = rpy_to_matrix(*rpy_body)
     rpy_w = matrix_to_rpy(R_wb @ R_b)
-    Ew_inv = np.linalg.inv(euler_rate_matrix(rpy_w))
+    Ew_inv = euler_rate_matrix_inv(rpy_w)
     J_att = Ew_inv @ euler_rate_matrix(att_rpy)
     J_body = Ew_inv @ R_wb @ euler_rate_matrix(rpy_body)
     return rpy_w, J_att, J_body, R_b
@@ -267,7 +310,7 @@ class LandmarkObservation:
     z: FloatArray
     h: FloatArray
     y: FloatArray
-    cols: IntArray
+    cols: Cols
     Hc: FloatArray
     R: FloatArray
 
@@ -285,11 +328,14 @@ def detection_noise(
     Noise map ``U = [[I, 0, G_att_pos], [0, J_body, J_att]]`` on
     ``[d position_body, d rpy_body, d att]`` with covariance blkdiag(C_det, Sigma_att).
     """
-    T = np.zeros((6, 6))
-    T[0:3, 0:3] = _I3
-    T[3:6, 3:6] = J_body
+    N = np.empty((6, 6))
+    # T C T' with T = blkdiag(I, J_body), block by block
+    N[0:3, 0:3] = C_det[0:3, 0:3]
+    N[0:3, 3:6] = C_det[0:3, 3:6] @ J_body.T
+    N[3:6, 0:3] = N[0:3, 3:6].T
+    N[3:6, 3:6] = J_body @ C_det[3:6, 3:6] @ J_body.T
     A = np.vstack((G_att_pos, J_att))  # (6, 3) attitude part
-    return T @ C_det @ T.T + A @ Sigma_att @ A.T
+    return N + A @ Sigma_att @ A.T
 
 
 def landmark_observation(
@@ -319,8 +365,8 @@ def landmark_observation(
     h = np.concatenate((Rt @ d, x[o + 3 : o + 6]))
     z = np.concatenate((position_body, rpy_w))
     y = z - h
-    y[3:6] = (y[3:6] + np.pi) % (2.0 * np.pi) - np.pi  # wrap the orientation innovation
-    cols = np.r_[0:3, o : o + 6].astype(np.intp)
+    y[3:6] = (y[3:6] + np.pi) % (2.0 * np.pi) - np.pi  # wrap the orientation innovation to +-pi
+    cols = _landmark_cols(o)
     Hc = np.zeros((6, 9))
     Hc[0:3, 0:3] = -Rt  # eq. (15)
     Hc[0:3, 3:6] = Rt
@@ -329,6 +375,13 @@ def landmark_observation(
     G = -(Rt @ skew(d) @ euler_rate_matrix(att_rpy))
     R = detection_noise(J_body, C_det, G, J_att, Sigma_att)
     return LandmarkObservation(z=z, h=h, y=y, cols=cols, Hc=Hc, R=R)
+
+
+@lru_cache(maxsize=256)
+def _landmark_cols(o: int) -> IntArray:
+    c = np.r_[0:3, o : o + 6].astype(np.intp)
+    c.flags.writeable = False
+    return c
 
 
 def landmark_from_detection(

@@ -155,6 +155,7 @@ class EkfSlam:
         self.vehicle = vehicle
         self._check = SanityChecker(cfg, tank)
         self._q = np.array(cfg.acceleration_noise_psd, dtype=np.float64)
+        self._qp = np.array(cfg.position_noise_psd, dtype=np.float64)
         self._Sigma_att = np.diag(np.square(np.array(cfg.ahrs_attitude_sigma_rad)))
         self._dvl_mount = np.array(vehicle.dvl_position_m, dtype=np.float64)
         self._usbl_head = np.array(cfg.usbl_transceiver_ned_m, dtype=np.float64)
@@ -237,7 +238,7 @@ class EkfSlam:
         if at_s is not None and at_s > self._s.t:
             att = self._att.at(at_s)
             if att is not None:
-                _, P = em.predict(x[:6], P[:6, :6], att.R, at_s - self._s.t, self._q)
+                _, P = em.predict(x[:6], P[:6, :6], att.R, at_s - self._s.t, self._q, self._qp)
         return P[0:3, 0:3].copy()
 
     def velocity_covariance(self) -> FloatArray:
@@ -423,22 +424,22 @@ class EkfSlam:
         att = self._att.at(t)
         if att is None:
             return self._skip(kind, t, "no_attitude", "no AHRS reading at or before this stamp")
-        x, P = em.predict(s.x, s.P, att.R, t - s.t, self._q)  # type: ignore[arg-type]
+        x, P = em.predict(s.x, s.P, att.R, t - s.t, self._q, self._qp)  # type: ignore[arg-type]
         s.x, s.P, s.t = x, P, t
         if kind is UpdateKind.DEPTH:
             assert isinstance(m, DepthMeasurement)
-            cols, Hc = em.position_model("depth")
             R = np.array([[self.cfg.depth_sigma_m**2]])
-            return self._linear(s, kind, t, np.array([float(m.depth_m)]), cols, Hc, R)
+            z = np.array([float(m.depth_m)])
+            return self._linear(s, kind, t, z, em.DEPTH_COLS, None, R)  # eq. (10)-(11), z only
         if kind is UpdateKind.GPS:
             assert isinstance(m, GpsMeasurement)
-            cols, Hc = em.position_model("gps")
             R = np.eye(2) * self.cfg.gps_sigma_m**2
-            return self._linear(s, kind, t, np.array([m.north_m, m.east_m]), cols, Hc, R)
+            z = np.array([m.north_m, m.east_m])
+            return self._linear(s, kind, t, z, em.GPS_COLS, None, R)  # eq. (10)-(11), x y only
         if kind is UpdateKind.USBL:
             assert isinstance(m, UsblMeasurement)
-            cols, Hc = em.position_model("usbl")
-            return self._linear(s, kind, t, m.position_m, cols, Hc, self._usbl_R(m.position_m))
+            R = self._usbl_R(m.position_m)
+            return self._linear(s, kind, t, m.position_m, em.USBL_COLS, None, R)  # eq. (10)-(11)
         if att.age_s > self.cfg.ahrs_timeout_s:
             if not quiet:
                 self.stats.ahrs_stale_events += 1
@@ -468,13 +469,12 @@ class EkfSlam:
         kind: UpdateKind,
         t: float,
         z: FloatArray,
-        cols: em.IntArray,
-        Hc: FloatArray,
+        cols: em.Cols,
+        Hc: FloatArray | None,
         R: FloatArray,
-        h: FloatArray | None = None,
     ) -> UpdateResult:
         assert s.x is not None and s.P is not None
-        y = z - (Hc @ s.x[cols] if h is None else h)  # y = z - H x
+        y = z - (s.x[cols] if Hc is None else Hc @ s.x[cols])  # y = z - H x
         inn = em.innovation(s.P, y, cols, Hc, R)
         gate = self._gates[kind]
         if not passes_gate(inn.d2, gate):
@@ -513,12 +513,12 @@ class EkfSlam:
     def _dvl(self, s: _State, t: float, m: DvlMeasurement, att: AttitudeSample) -> UpdateResult:
         if not m.valid:
             return self._skip(UpdateKind.DVL, t, "no_bottom_lock", "DVL reports no bottom lock")
-        lever = m.mount_m if np.any(m.mount_m) else self._dvl_mount
+        lever = m.mount_m if m.mount_m.any() else self._dvl_mount
         # eq. (12): the centre's velocity v = v_dvl - omega x r
         z, R = em.dvl_measurement(
             m.velocity_m_s, att.rates, lever, self.cfg.dvl_sigma_m_s, self.cfg.ahrs_rate_sigma_rad_s
         )
-        return self._linear(s, UpdateKind.DVL, t, z, em.DVL_COLS, np.eye(3), R)
+        return self._linear(s, UpdateKind.DVL, t, z, em.DVL_COLS, None, R)
 
     def _landmark(
         self, s: _State, t: float, d: PanelDetection, att: AttitudeSample

@@ -149,7 +149,7 @@ def _finite_vector(a: object, n: int, name: str) -> Rejection | None:
     v = np.asarray(a, dtype=np.float64) if not isinstance(a, np.ndarray) else a
     if v.shape != (n,):
         return Rejection("wrong_shape", f"{name} must have shape ({n},), has {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not np.isfinite(v).all():
         return Rejection("non_finite", f"{name} is not finite: {v.tolist()}")
     return None
 

@@ -71,6 +71,16 @@ def dead_reckoning_pose(t: float) -> tuple[np.ndarray, np.ndarray]:
     return p, np.array([0.01 * math.sin(t / 4.0), 0.01 * math.sin(t / 6.0), yaw])
 
 
+def transit_pose(t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Cross the tank towards the panel: (3, 2.5, 2.5) -> (11.5, 4.5, 3.0) in 50 s (smoothstep,
+    peak 0.26 m/s), gentle yaw weave, then hold 3.1 m in front of the panel."""
+    a = min(max(t / 50.0, 0.0), 1.0)
+    s = a * a * (3.0 - 2.0 * a)
+    p0, p1 = np.array([3.0, 2.5, 2.5]), np.array([11.5, 4.5, 3.0])
+    yaw = 0.15 * math.sin(2.0 * math.pi * t / 17.0)
+    return p0 + s * (p1 - p0), np.array([0.0, 0.0, yaw])
+
+
 def truth_at(t: float, path: Callable[[float], tuple[np.ndarray, np.ndarray]]) -> Truth:
     """Truth with the twist from central differences of ``path`` (h = 1e-4 s)."""
     h = 1e-4
@@ -81,6 +91,45 @@ def truth_at(t: float, path: Callable[[float], tuple[np.ndarray, np.ndarray]]) -
     v_body = R.T @ (p1 - p0) / (2 * h)
     omega_body = R.T @ euler_rate_matrix(rpy) @ ((a1 - a0) / (2 * h))
     return Truth(t, p, rpy, np.concatenate((v_body, omega_body)))
+
+
+class ModelTrajectory:
+    """A random trajectory drawn from the filter's own motion model (eq. 3): the body velocity
+    is a random walk with white acceleration of spectral density ``q`` [m^2/s^3] per body axis,
+    the position integrates ``R(t) v`` at ``dt`` = 5 ms, the attitude weaves smoothly (yaw
+    +-0.2 rad). Starts 3.6 m in front of the default panel, at rest."""
+
+    def __init__(self, rng: np.random.Generator, q: float, duration_s: float) -> None:
+        self.dt = 0.005
+        n = int(round(duration_s / self.dt)) + 2
+        t = np.arange(n) * self.dt
+        ph = rng.uniform(0.0, 2.0 * math.pi, 3)
+        w = 2.0 * math.pi
+        rpy = np.stack(
+            (
+                0.02 * np.sin(t / 3.0 + ph[0]),
+                0.02 * np.sin(t / 5.0 + ph[1]),
+                0.2 * np.sin(w * t / 23.0 + ph[2]),
+            ),
+            axis=1,
+        )
+        drpy = np.gradient(rpy, self.dt, axis=0)
+        v = np.zeros((n, 3))
+        acc = rng.normal(0.0, math.sqrt(q / self.dt), (n, 3))
+        v[1:] = np.cumsum(acc[:-1] * self.dt, axis=0)
+        p = np.zeros((n, 3))
+        p[0] = [11.0, 4.0, 3.0]
+        omega = np.zeros((n, 3))
+        for k in range(n):
+            R = rpy_to_matrix(*rpy[k])
+            omega[k] = R.T @ euler_rate_matrix(rpy[k]) @ drpy[k]
+            if k + 1 < n:
+                p[k + 1] = p[k] + R @ v[k] * self.dt
+        self.t, self.p, self.rpy, self.v, self.omega = t, p, rpy, v, omega
+
+    def __call__(self, t: float) -> Truth:
+        k = min(int(round(t / self.dt)), self.t.size - 1)
+        return Truth(float(t), self.p[k], self.rpy[k], np.concatenate((self.v[k], self.omega[k])))
 
 
 def panel_pose(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -166,13 +215,27 @@ def model_measurements(
     detection_rate_hz: float = 5.0,
     latency_s: float = 0.1,
     heading_bias_rad: float = 0.0,
+    dvl_scale_error: float = 0.0,
+    detection_gap_s: tuple[float, float] | None = None,
+    dvl_gap_s: tuple[float, float] | None = None,
+    outlier_at_s: float | None = None,
+    outlier_m: tuple[float, float, float] = (0.0, 1.0, 0.0),
+    truth: Callable[[float], Truth] | None = None,
 ) -> tuple[list[Delivered], Callable[[float], Truth]]:
-    """White-noise readings with the sensors config's sigmas, in delivery order."""
+    """White-noise readings with the sensors config's sigmas, in delivery order.
+
+    Optional systematic errors: a constant AHRS heading bias [rad] and a DVL scale-factor error
+    [-]; ``detection_gap_s`` = (start, end) with no detections (panel out of sight);
+    ``dvl_gap_s`` = (start, end) with DVL readings flagged invalid (no bottom lock);
+    ``outlier_at_s``: the detection at that stamp is off by ``outlier_m`` (body frame) [m].
+    ``truth`` replaces ``path`` (e.g. a :class:`ModelTrajectory`).
+    """
     s = cfg.sensors
+    truth_fn = truth if truth is not None else (lambda t: truth_at(t, path))
     out: list[Delivered] = []
     panel_p, panel_rpy = panel_pose(cfg)
     mount = np.array(cfg.vehicle.dvl_position_m)
-    out.append(Delivered(0.0, usbl_fix(rng, cfg, truth_at(0.0, path))))
+    out.append(Delivered(0.0, usbl_fix(rng, cfg, truth_fn(0.0))))
     sig_att = np.radians([s.ahrs.roll_pitch_noise_std_deg] * 2 + [s.ahrs.heading_noise_std_deg])
     sig_rate = math.radians(s.ahrs.rate_noise_std_deg_s)
 
@@ -180,17 +243,18 @@ def model_measurements(
         return np.arange(0.0, duration_s, 1.0 / rate)
 
     for t in grid(s.ahrs.rate_hz):
-        tr = truth_at(float(t), path)
+        tr = truth_fn(float(t))
         rpy = tr.rpy + rng.normal(0.0, sig_att) + np.array([0.0, 0.0, heading_bias_rad])
         rates = tr.nu[3:] + rng.normal(0.0, sig_rate, 3)
         out.append(Delivered(float(t), AhrsMeasurement(float(t), rpy, rates)))
     for t in grid(s.dvl.rate_hz)[1:]:
-        tr = truth_at(float(t), path)
+        tr = truth_fn(float(t))
         v = tr.nu[:3] + np.cross(tr.nu[3:], mount)
-        v = v + rng.normal(0.0, s.dvl.velocity_noise_std_m_s, 3)
-        out.append(Delivered(float(t), DvlMeasurement(float(t), v, True, mount)))
+        v = (1.0 + dvl_scale_error) * v + rng.normal(0.0, s.dvl.velocity_noise_std_m_s, 3)
+        lock = not (dvl_gap_s and dvl_gap_s[0] <= t < dvl_gap_s[1])
+        out.append(Delivered(float(t), DvlMeasurement(float(t), v, lock, mount)))
     for t in grid(s.depth.rate_hz)[1:]:
-        tr = truth_at(float(t), path)
+        tr = truth_fn(float(t))
         out.append(
             Delivered(
                 float(t), DepthMeasurement(float(t), tr.p[2] + rng.normal(0.0, s.depth.noise_std_m))
@@ -198,21 +262,31 @@ def model_measurements(
         )
     if detections:
         for t in grid(detection_rate_hz)[1:]:
-            tr = truth_at(float(t), path)
+            tr = truth_fn(float(t))
             rel, _ = true_detection(tr, panel_p, panel_rpy)
+            if detection_gap_s and detection_gap_s[0] <= t < detection_gap_s[1]:
+                continue
             if visible(cfg, rel):
-                out.append(
-                    Delivered(float(t) + latency_s, make_detection(rng, tr, panel_p, panel_rpy))
+                off = (
+                    np.array(outlier_m)
+                    if outlier_at_s is not None and abs(t - outlier_at_s) < 1e-9
+                    else None
                 )
+                det = make_detection(rng, tr, panel_p, panel_rpy, off)
+                out.append(Delivered(float(t) + latency_s, det))
     out.sort(key=lambda d: d.deliver_s)
-    return out, lambda t: truth_at(t, path)
+    return out, lambda t: truth_fn(t)
 
 
-def filter_config_matching_model(cfg: Config) -> Config:
-    """The estimation section with R set to the sensors' white-noise sigmas (no inflation)."""
+def filter_config_matching_model(cfg: Config, accel_psd: float = 3e-4) -> Config:
+    """The estimation section with R set to the sensors' white-noise sigmas (no inflation), no
+    extra position random walk, and Q at the acceleration level of the test trajectories
+    (``accel_psd`` [m^2/s^3]: their accelerations are <= 0.04 m/s^2)."""
     s = cfg.sensors
     est = cfg.estimation.model_copy(
         update={
+            "acceleration_noise_psd": (accel_psd,) * 3,
+            "position_noise_psd": (0.0, 0.0, 0.0),
             "dvl_sigma_m_s": s.dvl.velocity_noise_std_m_s,
             "depth_sigma_m": s.depth.noise_std_m,
             "ahrs_attitude_sigma_rad": tuple(
@@ -230,3 +304,88 @@ def filter_config_matching_model(cfg: Config) -> Config:
         }
     )
     return cfg.model_copy(update={"estimation": est})
+
+
+def suite_measurements(
+    rng: np.random.Generator,
+    cfg: Config,
+    duration_s: float,
+    path: Callable[[float], tuple[np.ndarray, np.ndarray]] = wandering_pose,
+    detections: bool = True,
+    detection_rate_hz: float = 5.0,
+    latency_s: float = 0.1,
+    tick_s: float = 0.05,
+    truth: Callable[[float], Truth] | None = None,
+) -> tuple[list[Delivered], Callable[[float], Truth]]:
+    """Readings from the simulator's own sensor models (``sim.sensors.SensorSuite``) on ``path``,
+    polled every ``tick_s`` as the Simulator does, plus synthetic detections; delivery order."""
+    from sim.sensors import SensorSuite
+    from sim.sensors import Truth as SimTruth
+
+    truth_fn = truth if truth is not None else (lambda t: truth_at(t, path))
+    suite = SensorSuite(cfg, rng.spawn(1)[0])
+    det_rng = rng.spawn(1)[0]
+    panel_p, panel_rpy = panel_pose(cfg)
+    out: list[Delivered] = []
+    next_det = 1.0 / detection_rate_hz
+    for k in range(int(round(duration_s / tick_s))):
+        t = k * tick_s
+        tr = truth_fn(t)
+        for m in suite.poll(t, SimTruth(tr.p, tr.rpy, tr.nu, t)):
+            out.append(Delivered(t, m))
+        if detections and t + 1e-9 >= next_det:
+            next_det += 1.0 / detection_rate_hz
+            rel, _ = true_detection(tr, panel_p, panel_rpy)
+            if visible(cfg, rel):
+                out.append(
+                    Delivered(t + latency_s, make_detection(det_rng, tr, panel_p, panel_rpy))
+                )
+    out.sort(key=lambda d: d.deliver_s)
+    return out, lambda t: truth_fn(t)
+
+
+def with_usbl(cfg: Config, enabled: bool = True) -> Config:
+    """``cfg`` with the simulated USBL switched on (or off)."""
+    s = cfg.sensors.model_copy(
+        update={"usbl": cfg.sensors.usbl.model_copy(update={"enabled": enabled})}
+    )
+    return cfg.model_copy(update={"sensors": s})
+
+
+@dataclass
+class NeesResult:
+    """Run-averaged NEES per sample time for [position, velocity] (6), position (3), velocity (3)."""
+
+    times_s: np.ndarray
+    nees: np.ndarray  # (runs, times, 3)
+
+    def average(self) -> np.ndarray:
+        return self.nees.mean(axis=0)
+
+
+def monte_carlo_nees(
+    make_data: Callable[[np.random.Generator], tuple[list[Delivered], Callable[[float], Truth]]],
+    filter_cfg: Config,
+    runs: int,
+    times_s: np.ndarray,
+    seed: int = 0,
+) -> NeesResult:
+    """Run the filter on ``runs`` independent data sets; NEES of the vehicle state at ``times_s``."""
+    from iauv_toolbox.estimation import EkfSlam
+
+    out = np.full((runs, times_s.size, 3), np.nan)
+    for r in range(runs):
+        data, truth = make_data(np.random.default_rng(seed + r))
+        ekf = EkfSlam.from_config(filter_cfg)
+        k = 0
+        for d in data:
+            ekf.process(d.item)
+            while k < times_s.size and ekf.initialised and ekf.time_s >= times_s[k]:
+                x, P = ekf.state
+                tr = truth(ekf.time_s)
+                e = np.concatenate((x[:3] - tr.p, x[3:6] - tr.nu[:3]))
+                out[r, k, 0] = e @ np.linalg.solve(P[:6, :6], e)
+                out[r, k, 1] = e[:3] @ np.linalg.solve(P[:3, :3], e[:3])
+                out[r, k, 2] = e[3:] @ np.linalg.solve(P[3:6, 3:6], e[3:])
+                k += 1
+    return NeesResult(times_s, out)

@@ -232,6 +232,7 @@ def test_functional_and_class_forms_agree_over_a_20s_run_to_1e_9() -> None:
         if isinstance(m, AhrsMeasurement):
             att.add(m.stamp_s, m.rpy_rad, m.rates_rad_s)
     q = np.array(est.acceleration_noise_psd)
+    qp = np.array(est.position_noise_psd)
     Sa = np.diag(np.square(est.ahrs_attitude_sigma_rad))
     x = P = None
     t = 0.0
@@ -247,7 +248,7 @@ def test_functional_and_class_forms_agree_over_a_20s_run_to_1e_9() -> None:
             t = m.stamp_s
             continue
         a = att.at(m.stamp_s)
-        x, P = em.predict(x, P, a.R, m.stamp_s - t, q)
+        x, P = em.predict(x, P, a.R, m.stamp_s - t, q, qp)
         t = m.stamp_s
         if isinstance(m, DepthMeasurement):
             cols, Hc = em.position_model("depth")
