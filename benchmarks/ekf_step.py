@@ -114,7 +114,7 @@ def time_filterpy(n_lm: int) -> float:
             ekf.F, ekf.Q = F, Q
             ekf.predict()
             z, Rv = em.dvl_measurement(v_dvl, rates, lever, 0.01, 0.01)
-            ekf.update(z.reshape(3, 1), lambda _x: H_dvl, lambda xx: xx[3:6], R=Rv)
+            ekf.update(z.reshape(3, 1), lambda _x, H=H_dvl: H, lambda xx: xx[3:6], R=Rv)
             xf = ekf.x.ravel()
             ob = em.landmark_observation(xf, 0, R, att, rel, rpy_b, C, Sa)
             H = em.dense_H(ob.cols, ob.Hc, n)
