@@ -174,7 +174,8 @@ def innovation(
         PHt = P[:, cols] @ Hc.T  # P H'
         S = Hc @ PHt[cols, :] + R  # S = H P H' + R
     S = 0.5 * (S + S.T)
-    S_inv = cast(FloatArray, np.linalg.inv(S))  # m <= 6: one small inverse serves the gate and the gain
+    # m <= 6: one small inverse serves both the gate and the gain
+    S_inv = cast(FloatArray, np.linalg.inv(S))
     d2 = float(y @ S_inv @ y)
     return Innovation(y=y, S=S, S_inv=S_inv, PHt=PHt, d2=d2)
 
