@@ -2,9 +2,12 @@
 
 Prints one JSON object:
 
-* ``ms_640x480``, ``ms_1024x768``: median detector time per frame [ms] over frames at
-  1-4 m and relative yaw -20..20 deg (each frame timed ``--repeat`` times, best kept per
-  frame, median over frames);
+* ``ms_640x480``, ``ms_1024x768``: median wall-clock detector time per frame [ms] over 12
+  frames at 1-4 m and relative yaw -20..20 deg, each searched in full (no tracking prior),
+  timed ``--repeat`` times with the best kept; ``cpu_ms_*`` the same as single-threaded
+  process CPU time (robust to other load on the machine); ``ms_640x480_tracking`` the median
+  over an approach from 4 m to 0.7 m at 10 Hz where each frame has the previous detection as
+  its prior (how the mission runs it);
 * ``pos_err_m_at_2m``, ``yaw_err_deg_at_2m``: mean position error [m] and mean absolute yaw
   error [deg] of the panel pose in the body frame at 2 m, relative yaw -30..30 deg
   (``*_max`` the worst of them);
@@ -19,6 +22,7 @@ Run: ``python benchmarks/detector.py`` (``--repeat N``, ``--quick``).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
@@ -75,12 +79,12 @@ def _render(cfg: Config, poses: list[NedPose]) -> list[tuple[CameraFrame, Any, A
     return out
 
 
-def _time_ms(fn: Any, repeat: int) -> float:
+def _time_ms(fn: Any, repeat: int, clock: Any = time.perf_counter) -> float:
     best = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, clock() - t0)
     return 1000.0 * best
 
 
@@ -151,11 +155,32 @@ def main() -> None:
             else load_config(overrides={"vehicle": {"camera": {"width_px": w, "height_px": h}}})
         )
         frames = _render(c, timing_poses)
-        ms = [_time_ms(lambda f=f: det.detect(f[0]), args.repeat) for f in frames]
+        cold = [lambda f=f: det.detect_in_camera(f[0].image, f[0].K) for f in frames]
+        ms = [_time_ms(fn, args.repeat) for fn in cold]
         out[f"ms_{w}x{h}"] = float(np.median(ms))
         out[f"ms_{w}x{h}_max"] = float(np.max(ms))
-        out[f"detected_{w}x{h}"] = int(sum(det.detect(f[0]) is not None for f in frames))
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        cpu = [_time_ms(fn, args.repeat, time.process_time) for fn in cold]
+        cv2.setNumThreads(threads)
+        out[f"cpu_ms_{w}x{h}"] = float(np.median(cpu))
+        out[f"detected_{w}x{h}"] = int(sum(fn() is not None for fn in cold))
         out[f"frames_{w}x{h}"] = len(frames)
+
+    # the mission's way: an approach at 10 Hz, each frame with the previous detection as prior
+    approach = _render(cfg, _poses(cfg, [float(d) for d in np.arange(4.0, 0.69, -0.1)], [10.0]))
+    seq = [dataclasses.replace(f[0], stamp_s=0.1 * i) for i, f in enumerate(approach)]
+    det.reset_tracking()
+    ms_track = []
+    n_track = 0
+    for f in seq:
+        t0 = time.perf_counter()
+        n_track += det.detect(f) is not None
+        ms_track.append(1000.0 * (time.perf_counter() - t0))
+    out["ms_640x480_tracking"] = float(np.median(ms_track))
+    out["detected_tracking"] = int(n_track)
+    out["frames_tracking"] = len(seq)
+    det.reset_tracking()
 
     def accuracy(prefix: str, estimate: Any, c: Config) -> None:
         frames = _render(c, acc_poses)
@@ -174,6 +199,7 @@ def main() -> None:
         out[f"{prefix}pos_err_m_by_range"] = by_range
 
     def orb_estimate(f: CameraFrame) -> tuple[np.ndarray, np.ndarray] | None:
+        det.reset_tracking()
         d = det.detect(f)
         return None if d is None else (d.position_body_m, d.rpy_body_rad)
 

@@ -574,9 +574,12 @@ perception:
   covariance:
     # Lower bound on the per-keypoint pixel noise [px].
     pixel_sigma_floor_px: 0.5
-    # k when the ECC refinement was applied [-] (features alone: 1).
+    # k for the translation when the ECC refinement was applied [-] (features alone: 1).
     refined_scale: 0.5
-    # sigma_sys: correlated pixel error of the target outline [px].
+    # k for the rotation when the ECC refinement was applied [-]: the photometric fit pins
+    # the perspective (orientation) far better than the keypoints do.
+    refined_rotation_scale: 0.1
+    # sigma_sys: error of the target's apparent width [px].
     systematic_px: 0.4
     # Standard deviation added to each position axis [m].
     position_floor_m: 0.002

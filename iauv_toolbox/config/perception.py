@@ -179,13 +179,15 @@ class CovarianceConfig(StrictModel):
 
     First-order model in the camera frame, two terms:
 
-    * random: ``(k sigma_px)^2 (J^T J)^-1`` with J the Jacobian of the inlier reprojections
+    * random: ``sigma_px^2 D (J^T J)^-1 D`` with J the Jacobian of the inlier reprojections
       with respect to the pose (rotation vector, translation), sigma_px the inliers' RMS
-      residual (floored) and k the ratio of the refined pose's error to what the features
-      alone would give; it shrinks with the number and spread of inliers;
-    * systematic: ``sigma_sys^2 (J_c^T J_c)^-1`` with J_c that of the four target corners: an
-      error of the whole outline that does not average out over keypoints (blur, texture
-      filtering, haze, calibration); it grows with range squared in depth.
+      residual (floored) and D = diag(k_rot I3, k I3) the ratios of the refined pose's errors
+      to what the features alone would give; it shrinks with the number and spread of inliers;
+    * systematic: an error of the target's apparent size that does not average out over
+      keypoints (blur, texture filtering, haze, focal-length error) moves the pose along the
+      line of sight: ``(r sigma_sys / w_px)^2 u u^T`` on the translation, with r the range,
+      w_px the target's width in the image and u the unit line of sight; it grows with
+      range squared.
 
     Both grow with range (a smaller target) and fewer inliers. The sum is mapped to the body
     frame ``[position, rpy]`` by the pose Jacobian and a floor is added.
@@ -195,9 +197,12 @@ class CovarianceConfig(StrictModel):
     pixel_sigma_floor_px: float = Field(0.5, gt=0.0)
     """Lower bound on the per-keypoint pixel noise [px]."""
     refined_scale: float = Field(0.5, gt=0.0)
-    """k when the ECC refinement was applied [-] (features alone: 1)."""
+    """k for the translation when the ECC refinement was applied [-] (features alone: 1)."""
+    refined_rotation_scale: float = Field(0.1, gt=0.0)
+    """k for the rotation when the ECC refinement was applied [-]: the photometric fit pins
+    the perspective (orientation) far better than the keypoints do."""
     systematic_px: float = Field(0.4, ge=0.0)
-    """sigma_sys: correlated pixel error of the target outline [px]."""
+    """sigma_sys: error of the target's apparent width [px]."""
     position_floor_m: float = Field(0.002, ge=0.0)
     """Standard deviation added to each position axis [m]."""
     angle_floor_deg: float = Field(0.1, ge=0.0)

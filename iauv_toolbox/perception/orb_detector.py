@@ -178,6 +178,9 @@ class PanelDetector:
         self._prior: tuple[float, tuple[int, ...], FloatArray] | None = None
         self._subsets: dict[tuple[int, ...], tuple[NDArray[np.uint8], NDArray[np.int64]]] = {}
         self.tracking_fallbacks = 0
+        """Frames where the tracked search failed and the full search ran."""
+        self.tracked_detections = 0
+        """Frames detected by the tracked search."""
         self._ecc_cache: dict[int, tuple[NDArray[np.float32], FloatArray]] = {}
 
     @classmethod
@@ -277,6 +280,7 @@ class PanelDetector:
             and 0.0 <= stamp_s - prior[0] <= tr.max_age_s
         ):
             res = self._detect(gray, Km, dbg, prior=prior[2])
+            self.tracked_detections += res is not None
             if res is None:
                 self.tracking_fallbacks += 1
                 dbg = DetectionDebug()
@@ -434,12 +438,14 @@ class PanelDetector:
 
         # 8. covariance in the camera frame
         c = cfg.covariance
-        sigma = max(c.pixel_sigma_floor_px, rms) * (c.refined_scale if refined else 1.0)
+        sigma = max(c.pixel_sigma_floor_px, rms)
         cov = pz.camera_pose_covariance(K, rvec, tvec, obj[inl], sigma)
+        if refined:  # D Sigma D with D = diag(k_rot I3, k I3)
+            d = np.array([c.refined_rotation_scale] * 3 + [c.refined_scale] * 3)
+            cov = cov * np.outer(d, d)
         if c.systematic_px > 0:
-            cov = cov + pz.camera_pose_covariance(
-                K, rvec, tvec, tpl.corners_panel_m(), c.systematic_px
-            )
+            quad = pz.project(K, rvec, tvec, tpl.corners_panel_m())
+            cov = cov + pz.line_of_sight_covariance(tvec, quad, c.systematic_px)
         self.n_detections += 1
         return CameraPanelPose(
             rvec=rvec,
@@ -473,7 +479,7 @@ class PanelDetector:
         """
         m, tpl = self.cfg.matching, self.template
         kps, desc = orb.detectAndCompute(gray, None)
-        uv_all = np.asarray(cv2.KeyPoint_convert(kps), dtype=np.float64).reshape(-1, 2)
+        uv_all = np.asarray(cv2.KeyPoint.convert(kps), dtype=np.float64).reshape(-1, 2)
         # region pixel -> image pixel (pixel centres at integers)
         uv_all = (uv_all + 0.5) / scale - 0.5 + np.asarray(offset_px)
         if record:
@@ -633,7 +639,9 @@ class PanelDetector:
         r, tpl = self.cfg.refinement, self.template
         H0 = pz.plane_homography(K, rvec, tvec)
         quad = pz.project(K, rvec, tvec, tpl.corners_panel_m())
-        width_in_image = max(np.linalg.norm(quad[1] - quad[0]), np.linalg.norm(quad[2] - quad[3]))
+        width_in_image = max(
+            float(np.linalg.norm(quad[1] - quad[0])), float(np.linalg.norm(quad[2] - quad[3]))
+        )
         tw = int(np.clip(round(width_in_image), r.min_template_width_px, r.max_template_width_px))
         T, A = self._ecc_template(tw)
         # ECC works on the target's box only, resampled to the template's scale: the cost no
@@ -645,9 +653,9 @@ class PanelDetector:
         x1 = int(np.clip(np.ceil(quad[:, 0].max() + m_px), x0 + 1, w))
         y1 = int(np.clip(np.ceil(quad[:, 1].max() + m_px), y0 + 1, h))
         s = min(1.0, tw / max(width_in_image, 1.0))
-        crop = gray[y0:y1, x0:x1]
+        crop: NDArray[np.uint8] = gray[y0:y1, x0:x1]
         if s < 1.0:
-            crop = cv2.resize(
+            crop = cv2.resize(  # type: ignore[assignment]
                 crop,
                 (max(8, round((x1 - x0) * s)), max(8, round((y1 - y0) * s))),
                 interpolation=cv2.INTER_AREA,

@@ -172,6 +172,26 @@ def camera_pose_covariance(
     return np.asarray(sigma_px**2 * np.linalg.pinv(info), dtype=np.float64)
 
 
+def line_of_sight_covariance(
+    tvec: ArrayLike, quad_px: ArrayLike, size_sigma_px: float
+) -> FloatArray:
+    """(6, 6) covariance of ``[rvec, tvec]`` from an error in the target's apparent size.
+
+    A target that looks ``dw`` px wider than it is seems ``r dw / w`` nearer along the line of
+    sight ``u = t / r``: ``Sigma_tt = (r sigma / w)^2 u u^T`` with ``w`` the mean width of the
+    projected target ``quad_px`` (4, 2) [px]; rotation is unaffected.
+    """
+    t = np.asarray(tvec, np.float64).reshape(3)
+    q = _points(quad_px, 2, "quad_px")
+    w = 0.5 * (float(np.linalg.norm(q[1] - q[0])) + float(np.linalg.norm(q[2] - q[3])))
+    r = float(np.linalg.norm(t))
+    C = np.zeros((6, 6))
+    if w > 0 and r > 0:
+        u = t / r
+        C[3:, 3:] = (r * size_sigma_px / w) ** 2 * np.outer(u, u)
+    return C
+
+
 def body_pose_jacobian(
     rvec: ArrayLike,
     tvec: ArrayLike,

@@ -13,10 +13,17 @@ import numpy as np
 import pytest
 from perception_scenes import Scene, View, negative_views, sweep_views, views_at_2m
 
+from iauv_toolbox.interfaces.detection import PanelDetection
 from iauv_toolbox.perception import PanelDetector
 
 #: a detection off by more than this is false (issue item 5)
 FALSE_POS_M, FALSE_ANG_DEG = 0.05, 3.0
+
+
+def detect_cold(detector: PanelDetector, v: View) -> PanelDetection | None:
+    """Single-frame detection: no prior from the previous (unrelated) frame."""
+    detector.reset_tracking()
+    return detector.detect(v.frame)
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +44,7 @@ def views_negative(scene: Scene, cfg) -> list[View]:
 def test_pose_at_2m_within_2cm_and_1deg(detector: PanelDetector, views_2m: list[View]) -> None:
     """At 2 m over relative yaw -30..30 deg: position error <= 2 cm, orientation <= 1 deg."""
     for v in views_2m:
-        det = detector.detect(v.frame)
+        det = detect_cold(detector, v)
         assert det is not None, f"{v.label}: not detected ({detector.last_debug.reason})"
         dp, da = v.errors(det)
         assert dp <= 0.02, f"{v.label}: position error {dp * 100:.2f} cm"
@@ -51,7 +58,7 @@ def test_detection_rate_1_to_4m_at_least_95_percent(
     (23 of 24), each within the false-detection bounds (5 cm, 3 deg)."""
     hits, bad = 0, []
     for v in views_sweep:
-        det = detector.detect(v.frame)
+        det = detect_cold(detector, v)
         if det is None:
             continue
         hits += 1
@@ -69,7 +76,7 @@ def test_no_false_detection_without_panel_or_partial_view(
     by more than 5 cm or 3 deg; frames without the target give no detection at all."""
     false = []
     for v in views_negative:
-        det = detector.detect(v.frame)
+        det = detect_cold(detector, v)
         if det is None:
             continue
         dp, da = v.errors(det)
@@ -86,24 +93,57 @@ def test_predock_detection_at_0_7m_within_1cm_and_1deg(
     d = scene.cfg.mission.predock_distance_m
     for kw in ({}, {"lateral_m": 0.03}, {"heading_rad": math.radians(-2.0), "vertical_m": -0.03}):
         v = scene.view(d, **kw, label=f"pre-dock {kw}")
-        det = detector.detect(v.frame)
+        det = detect_cold(detector, v)
         assert det is not None, f"{v.label}: not detected ({detector.last_debug.reason})"
         dp, da = v.errors(det)
         assert dp <= 0.01 and da <= 1.0, f"{v.label}: {dp * 100:.2f} cm, {da:.2f} deg"
 
 
+@pytest.mark.parametrize("block", ["position", "orientation"])
 def test_covariance_consistent_with_errors(
-    detector: PanelDetector, views_sweep: list[View]
+    detector: PanelDetector, views_sweep: list[View], block: str
 ) -> None:
-    """Position NEES (3 dof) over the sweep: >= 90 % below the chi^2(3) 99 % bound (11.34) and
-    mean between 0.3 and 6 (neither over-confident nor uselessly inflated; ideal 3)."""
+    """NEES (3 dof) of position / orientation over the sweep: >= 90 % below the chi^2(3) 99 %
+    bound (11.34) and mean between 0.3 and 6 (neither over-confident nor uselessly inflated;
+    ideal 3)."""
+    sl = slice(0, 3) if block == "position" else slice(3, 6)
     nees = []
     for v in views_sweep:
-        det = detector.detect(v.frame)
+        det = detect_cold(detector, v)
         if det is None:
             continue
-        e = det.position_body_m - v.position_body_m
-        nees.append(float(e @ np.linalg.solve(det.covariance[:3, :3], e)))
+        if block == "position":
+            e = det.position_body_m - v.position_body_m
+        else:
+            e = (det.rpy_body_rad - v.rpy_body_rad + np.pi) % (2 * np.pi) - np.pi
+        nees.append(float(e @ np.linalg.solve(det.covariance[sl, sl], e)))
     a = np.array(nees)
     assert np.mean(a < 11.34) >= 0.9, np.round(a, 2)
     assert 0.3 <= a.mean() <= 6.0, np.round(a, 2)
+
+
+def test_tracking_over_an_approach_agrees_with_single_frames_within_2mm(
+    scene: Scene, detector: PanelDetector
+) -> None:
+    """An approach from 3 m to 0.7 m at 10 Hz (0.25 m per frame): every frame is detected with
+    the previous detection as prior (no fallback to the full search) and the pose agrees with
+    the single-frame detection within 2 mm and 0.1 deg."""
+    import dataclasses
+
+    detector.reset_tracking()
+    fallbacks, hits = detector.tracking_fallbacks, detector.tracked_detections
+    views = [
+        scene.view(float(d), math.radians(8.0), vertical_m=0.03, label=f"{d:.2f} m")
+        for d in np.arange(3.0, 0.69, -0.25)
+    ]
+    tracked = []
+    for i, v in enumerate(views):
+        tracked.append(detector.detect(dataclasses.replace(v.frame, stamp_s=0.1 * i)))
+    assert detector.tracking_fallbacks == fallbacks
+    assert detector.tracked_detections - hits == len(views) - 1
+    for v, t in zip(views, tracked, strict=True):
+        assert t is not None, v.label
+        c = detect_cold(detector, v)
+        assert c is not None, v.label
+        assert np.linalg.norm(t.position_body_m - c.position_body_m) <= 0.002, v.label
+        assert np.degrees(np.max(np.abs(t.rpy_body_rad - c.rpy_body_rad))) <= 0.1, v.label

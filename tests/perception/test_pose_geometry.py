@@ -102,3 +102,18 @@ def test_homography_condition_is_resolution_independent_within_1_percent() -> No
     H2 = pz.plane_homography(camera_matrix(55, 1280, 960), _rvec(R), t)
     c1, c2 = pz.homography_condition(H1, (640, 480)), pz.homography_condition(H2, (1280, 960))
     assert abs(c1 / c2 - 1.0) < 0.01
+
+
+def test_apparent_size_error_moves_pose_along_line_of_sight_only() -> None:
+    """A 0.4 px size error on a 100 px wide target at 2.5 m: variance (2.5 * 0.4 / 100)^2 along
+    the line of sight (to 1e-12), none across it, none on rotation."""
+    t = np.array([0.3, -0.2, 2.45])
+    quad = np.array([[0, 0], [100, 0], [100, 75], [0, 75]], float)
+    C = pz.line_of_sight_covariance(t, quad, 0.4)
+    u = t / np.linalg.norm(t)
+    r = float(np.linalg.norm(t))
+    assert abs(u @ C[3:, 3:] @ u - (r * 0.4 / 100) ** 2) < 1e-12
+    perp = np.cross(u, [1.0, 0.0, 0.0])
+    perp /= np.linalg.norm(perp)
+    assert abs(perp @ C[3:, 3:] @ perp) < 1e-15
+    assert np.all(C[:3, :] == 0)
