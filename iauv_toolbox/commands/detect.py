@@ -110,7 +110,9 @@ def run(args: argparse.Namespace) -> int:
     if args.intrinsics is not None:
         fx, fy, cx, cy = args.intrinsics
         if not all(math.isfinite(v) for v in args.intrinsics) or fx <= 0 or fy <= 0:
-            return _error(f"--intrinsics must be finite with FX, FY > 0, are {args.intrinsics}", args.json)
+            return _error(
+                f"--intrinsics must be finite with FX, FY > 0, are {args.intrinsics}", args.json
+            )
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
     else:
         hfov = args.hfov_deg if args.hfov_deg is not None else cfg.vehicle.camera.hfov_deg
