@@ -466,6 +466,8 @@ perception:
     patch_size_px: 15
     # FAST corner threshold [grey levels].
     fast_threshold: 7
+    # Keypoint ranking: Harris response (stabler) or FAST score (cheaper) [-].
+    score: harris
   # Template feature pyramid.
   template:
     # Template widths the features are computed at [px]. Together with the image pyramid they

@@ -34,6 +34,8 @@ class OrbConfig(StrictModel):
     on a target only ~60 px wide (4 m away)."""
     fast_threshold: int = Field(7, ge=1, le=100)
     """FAST corner threshold [grey levels]."""
+    score: Literal["harris", "fast"] = "harris"
+    """Keypoint ranking: Harris response (stabler) or FAST score (cheaper) [-]."""
 
 
 class TemplateConfig(StrictModel):

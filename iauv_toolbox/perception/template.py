@@ -81,6 +81,7 @@ def make_orb(cfg: PerceptionConfig, n_features: int, n_levels: int) -> cv2.ORB:
         edgeThreshold=o.patch_size_px,
         patchSize=o.patch_size_px,
         fastThreshold=o.fast_threshold,
+        scoreType=cv2.ORB_HARRIS_SCORE if o.score == "harris" else cv2.ORB_FAST_SCORE,
     )
 
 
