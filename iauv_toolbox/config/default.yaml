@@ -472,8 +472,10 @@ perception:
   template:
     # Template widths the features are computed at [px]. Together with the image pyramid they
     # must cover the target's size in the image over the whole approach: ~60 px at 4 m to
-    # ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera.
-    widths_px: [800, 500, 312, 195, 122, 76]
+    # ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera (the
+    # image pyramid extends the largest scale by scale_factor^(image_levels - 1), to ~720 px).
+    # Every extra scale costs matching time.
+    widths_px: [500, 312, 195, 122, 76]
     # A template yielding fewer keypoints in total is rejected as featureless [-].
     min_keypoints: 40
   # Matching and homography.

@@ -41,10 +41,12 @@ class OrbConfig(StrictModel):
 class TemplateConfig(StrictModel):
     """How the template image is turned into features at several scales (an image pyramid)."""
 
-    widths_px: tuple[int, ...] = (800, 500, 312, 195, 122, 76)
+    widths_px: tuple[int, ...] = (500, 312, 195, 122, 76)
     """Template widths the features are computed at [px]. Together with the image pyramid they
     must cover the target's size in the image over the whole approach: ~60 px at 4 m to
-    ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera."""
+    ~500 px at the 0.7 m pre-docking point for the default 0.40 m target and camera (the
+    image pyramid extends the largest scale by scale_factor^(image_levels - 1), to ~720 px).
+    Every extra scale costs matching time."""
     min_keypoints: int = Field(40, ge=4)
     """A template yielding fewer keypoints in total is rejected as featureless [-]."""
 
