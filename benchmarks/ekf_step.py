@@ -158,8 +158,19 @@ def time_class(n_lm: int) -> float:
     return statistics.median(out)
 
 
+def reference_matmul_us() -> float:
+    """Time of one 6x6 numpy matmul [us]: a yardstick for how loaded the machine is
+    (about 0.7 us on an idle core of this class)."""
+    a = np.random.default_rng(0).random((6, 6))
+    t0 = time.perf_counter()
+    for _ in range(20000):
+        a @ a
+    return (time.perf_counter() - t0) / 20000 * 1e6
+
+
 def main() -> None:
     res = {
+        "reference_matmul_6x6_us": round(reference_matmul_us(), 2),
         "landmarks": LANDMARKS,
         "step_us": [round(time_functional(n), 1) for n in LANDMARKS],
         "class_step_us": [round(time_class(n), 1) for n in LANDMARKS],

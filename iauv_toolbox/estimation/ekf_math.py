@@ -437,10 +437,9 @@ def augment(
 
 def wrap_landmark_angles(x: FloatArray) -> None:
     """Wrap every landmark's orientation into [-pi, pi) in place."""
-    n_lm = (x.shape[0] - VEHICLE_DIM) // LANDMARK_DIM
-    for i in range(n_lm):
-        o = landmark_offset(i) + 3
-        x[o : o + 3] = (x[o : o + 3] + np.pi) % (2.0 * np.pi) - np.pi
+    if x.shape[0] > VEHICLE_DIM:
+        ang = x[VEHICLE_DIM:].reshape(-1, LANDMARK_DIM)[:, 3:]  # a view into x
+        ang[...] = (ang + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def as_matrix(a: ArrayLike, shape: tuple[int, int], name: str) -> FloatArray:

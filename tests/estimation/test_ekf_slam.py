@@ -319,3 +319,40 @@ def test_vehicle_state_uses_ahrs_attitude_and_rates_and_predicts_forward() -> No
         atol=1e-12,
     )
     assert np.all(np.diag(ekf.position_covariance(at_s=1.1)) > np.diag(ekf.position_covariance()))
+
+
+def test_gps_fixes_at_the_surface_update_x_y_only() -> None:
+    """At the surface a GPS fix shrinks the x, y variances and leaves z's unchanged (1e-12)."""
+    ekf = EkfSlam.from_config(CFG)
+    ekf.process(AhrsMeasurement(0.0, np.zeros(3), np.zeros(3)))
+    ekf.process(DepthMeasurement(0.0, 0.1))
+    ekf.process(GpsMeasurement(0.0, 5.0, 3.0))
+    P0 = ekf.state[1]
+    r = ekf.process(GpsMeasurement(0.0, 5.2, 2.9))
+    assert r.outcome is Outcome.APPLIED
+    P1 = ekf.state[1]
+    assert P1[0, 0] < 0.6 * P0[0, 0] and P1[1, 1] < 0.6 * P0[1, 1]
+    assert P1[2, 2] == pytest.approx(P0[2, 2], abs=1e-12)
+
+
+def test_dvl_reading_half_a_metre_per_second_off_is_gated_by_the_velocity_gate() -> None:
+    """After 2 s of consistent DVL at rest, a 0.5 m/s jump is GATED (d2 > 16) and counted."""
+    ekf = started()
+    for k in range(1, 11):
+        t = 0.2 * k
+        ekf.process(AhrsMeasurement(t, np.zeros(3), np.zeros(3)))
+        assert ekf.process(DvlMeasurement(t, np.zeros(3))).outcome is Outcome.APPLIED
+    ekf.process(AhrsMeasurement(2.2, np.zeros(3), np.zeros(3)))
+    r = ekf.process(DvlMeasurement(2.2, np.array([0.5, 0.0, 0.0])))
+    assert r.outcome is Outcome.GATED and r.nis is not None and r.nis > 16.0
+    assert ekf.stats["dvl"].gated == 1 and ekf.stats.reasons[("dvl", "gate")] == 1
+
+
+def test_dvl_without_bottom_lock_is_skipped_with_its_reason() -> None:
+    """valid=False (no bottom lock) never reaches the state: SKIPPED, code no_bottom_lock."""
+    ekf = started()
+    ekf.process(AhrsMeasurement(0.1, np.zeros(3), np.zeros(3)))
+    x0 = ekf.state[0]
+    r = ekf.process(DvlMeasurement(0.1, np.zeros(3), valid=False))
+    assert r.outcome is Outcome.SKIPPED and r.code == "no_bottom_lock"
+    np.testing.assert_array_equal(ekf.state[0], x0)
