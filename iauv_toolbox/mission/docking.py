@@ -21,6 +21,7 @@ and returns the goal for guidance; the runtime loop does the rest.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -120,6 +121,7 @@ class DockingMission:
         self._look = 0
         self._push_depth = 0.0
         self._push_yaw = 0.0
+        self._window: deque[tuple[float, np.ndarray, float]] = deque()
 
     # ------------------------------------------------------------------ set-up
     def reset(self, rough_panel: NedPose, start_s: float = 0.0) -> None:
@@ -151,6 +153,7 @@ class DockingMission:
 
     # ------------------------------------------------------------------ helpers
     def _enter(self, phase: Phase, t: float, reason: str) -> None:
+        self._window.clear()
         self.status.phase = phase
         self.status.changes.append(PhaseChange(t, phase, reason))
         self._t_phase = t
@@ -347,6 +350,37 @@ class DockingMission:
             return None
         return wp
 
+    def _window_mean(
+        self, sample: np.ndarray | None, state: VehicleState, t: float, span_s: float
+    ) -> tuple[np.ndarray, float] | None:
+        """Add a sample; once samples cover ``span_s``, their mean and the mean speed."""
+        if sample is not None:
+            self._window.append((t, sample, self._speed(state)))
+        w = self._window
+        while len(w) > 1 and w[1][0] <= t - span_s:
+            w.popleft()
+        if not w or t - w[0][0] < span_s - 1e-6:
+            return None
+        return np.mean([x[1] for x in w], axis=0), float(np.mean([x[2] for x in w]))
+
+    def predock_error(self, inp: MissionInputs, state: VehicleState) -> np.ndarray | None:
+        """[x, y, z, yaw] error from the pre-docking pose in the panel frame [m, rad].
+
+        From the freshest camera detection when there is one (the vehicle's own, most precise
+        measure of where it is relative to the panel), else from the EKF estimates.
+        """
+        m = self.m
+        if self._recent(inp.detection, inp.stamp_s, m.dock_detection.max_measurement_age_s):
+            assert inp.detection is not None
+            off = vehicle_from_detection(inp.detection)
+            dyaw = -float(inp.detection.rpy_body_rad[2])
+        elif inp.panel is not None:
+            off = vehicle_in_panel_frame(state, inp.panel.pose)
+            dyaw = float(wrap_angle(state.pose.yaw_rad - inp.panel.pose.yaw_rad))
+        else:
+            return None
+        return np.array([off[0] + m.predock_distance_m, off[1], off[2], dyaw])
+
     def _step_predock(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         assert inp.panel is not None
         p, yaw = pose_in_front_of(inp.panel.pose, self.m.predock_distance_m)
@@ -354,28 +388,40 @@ class DockingMission:
         if not self._recent(inp.detection, t, self.m.detection_lost_s) and t - self._t_phase > 1.0:
             return self._recover(t, "detection lost at the pre-docking waypoint")
         tol = self.m.tolerances
-        ok = self._reached(state, wp, tol.predock_position_m, math.radians(tol.predock_yaw_deg))
-        ok = ok and self._speed(state) < tol.predock_speed_m_s
-        if self._held("predock", ok, t, tol.settle_s):
-            self._push_depth = wp.down_m
-            self._push_yaw = wp.yaw_rad
-            self.status.push_start_s = t
-            self._enter(Phase.PUSH, t, "settled at the pre-docking waypoint: push")
-            return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+        # settled: over the last settle_s the mean error is inside the tolerances and the
+        # vehicle is at rest (means, so sensor noise does not reset the clock every tick)
+        stats = self._window_mean(self.predock_error(inp, state), state, t, tol.settle_s)
+        if stats is not None:
+            e, v = stats
+            pos_ok = bool(np.all(np.abs(e[:3]) <= tol.predock_position_m))
+            if (
+                pos_ok
+                and abs(e[3]) <= math.radians(tol.predock_yaw_deg)
+                and v < tol.predock_speed_m_s
+            ):
+                self._push_depth = wp.down_m
+                self._push_yaw = wp.yaw_rad
+                self.status.push_start_s = t
+                self._enter(Phase.PUSH, t, "settled at the pre-docking waypoint: push")
+                return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
         return wp
 
-    def _seated_now(self, inp: MissionInputs, state: VehicleState) -> bool:
+    def _seated(self, inp: MissionInputs, state: VehicleState, t: float) -> bool:
+        """Probes seated, judged over the last ``settle_s``: the mean measured range is at the
+        seated distance of the layout, the mean offsets from the docking axis are small and the
+        vehicle is at rest although it pushes. A probe jammed on a rim stops short of that range."""
         dd = self.m.dock_detection
-        off = self.measured_offset(inp)
-        if off is None:
+        stats = self._window_mean(self.measured_offset(inp), state, t, dd.settle_s)
+        if stats is None:
             return False
-        dist_ok = abs(-off[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
-        lat_ok = abs(off[1]) <= dd.lateral_tol_m and abs(off[2]) <= dd.lateral_tol_m
-        return bool(dist_ok and lat_ok and self._speed(state) < dd.still_speed_m_s)
+        o, v = stats
+        dist_ok = abs(-o[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
+        lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
+        return bool(dist_ok and lat_ok and v < dd.still_speed_m_s)
 
     def _step_push(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         dd = self.m.dock_detection
-        if self._held("seated", self._seated_now(inp, state), t, dd.settle_s):
+        if self._seated(inp, state, t):
             self.status.docked_s = t
             self._enter(
                 Phase.DOCKED, t, "probes seated (measured range at the seated distance, at rest)"
