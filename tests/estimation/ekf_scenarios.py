@@ -313,7 +313,7 @@ def suite_measurements(
     path: Callable[[float], tuple[np.ndarray, np.ndarray]] = wandering_pose,
     detections: bool = True,
     detection_rate_hz: float = 5.0,
-    latency_s: float = 0.1,
+    latency_s: float = 0.15,
     tick_s: float = 0.05,
     truth: Callable[[float], Truth] | None = None,
 ) -> tuple[list[Delivered], Callable[[float], Truth]]:

@@ -64,7 +64,7 @@ def test_nees_on_data_drawn_from_the_filter_model_lies_in_the_95pct_bounds() -> 
 def test_nees_on_the_simulator_sensor_models_lies_in_the_95pct_bounds() -> None:
     """50 runs x 20 s of sim.sensors.SensorSuite readings (AHRS white noise + Gauss-Markov heading
     bias + gyro bias, DVL scale factor and dropouts, depth offset, 1 Hz USBL 0.5 s late) and
-    0.1 s-late detections on random model trajectories, filtered with the DEFAULT R, attitude
+    0.15 s-late detections on random model trajectories, filtered with the DEFAULT R, attitude
     and position noise (inflated to cover those errors) and Q set to the trajectories'
     accelerations: run-averaged 6-dof NEES inside [5.08, 7.00] at >= 85 % of the 18 sample
     times and on average (measured: mean 5.86, 17 of 18 inside)."""
