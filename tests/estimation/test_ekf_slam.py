@@ -279,6 +279,7 @@ def test_functional_and_class_forms_agree_over_a_20s_run_to_1e_9() -> None:
     xa, Pa = ekf.state
     np.testing.assert_allclose(xa, x, atol=1e-9)
     np.testing.assert_allclose(Pa, P, atol=1e-12)
+    assert np.array_equal(Pa, Pa.T) and np.min(np.linalg.eigvalsh(Pa)) > 0.0
 
 
 def test_out_of_order_navigation_readings_are_replayed_to_the_in_order_result_to_1e_9() -> None:
