@@ -7,7 +7,8 @@ Prints one JSON object::
      "class_step_us": [...],         # EkfSlam.process(DVL) + process_detection (checks, gating, buffer)
      "filterpy_ekf_step_us": [...]}  # filterpy.kalman.ExtendedKalmanFilter, same work, dense matrices
 
-Each figure is the median over repeats of the mean time of one step [us]. The state holds
+Each figure is the best (min) over repeats of the mean time of one step [us]: on a shared
+machine the minimum is the least disturbed estimate (as timeit does). The state holds
 ``n`` landmarks; each step observes one of them (the panel), as in the docking mission.
 """
 
@@ -15,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import statistics
 import time
 
 import numpy as np
@@ -77,7 +77,7 @@ def time_functional(n_lm: int) -> float:
             x, P, _ = em.joseph_update(x, P, inn, ob.cols, ob.Hc, ob.R)
             em.wrap_landmark_angles(x)
         out.append((time.perf_counter() - t0) / STEPS * 1e6)
-    return statistics.median(out)
+    return min(out)
 
 
 def time_filterpy(n_lm: int) -> float:
@@ -126,7 +126,7 @@ def time_filterpy(n_lm: int) -> float:
                 residual=wrap_residual,
             )
         out.append((time.perf_counter() - t0) / STEPS * 1e6)
-    return statistics.median(out)
+    return min(out)
 
 
 def time_class(n_lm: int) -> float:
@@ -155,7 +155,7 @@ def time_class(n_lm: int) -> float:
             ekf.process(DvlMeasurement(t_s, np.zeros(3), True, lever))
             ekf.process_detection(PanelDetection(t_s, "lm0", rel, matrix_to_rpy(R.T), C, 100, 0.5))
         out.append((time.perf_counter() - t0) / STEPS * 1e6)
-    return statistics.median(out)
+    return min(out)
 
 
 def reference_matmul_us() -> float:
