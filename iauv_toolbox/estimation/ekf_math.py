@@ -173,7 +173,6 @@ def innovation(
     else:
         PHt = P[:, cols] @ Hc.T  # P H'
         S = Hc @ PHt[cols, :] + R  # S = H P H' + R
-    S = 0.5 * (S + S.T)
     # m <= 6: one small inverse serves both the gate and the gain
     S_inv = cast(FloatArray, np.linalg.inv(S))
     d2 = float(y @ S_inv @ y)
@@ -285,17 +284,21 @@ def euler_rate_matrix_inv(rpy: FloatArray) -> FloatArray:
 
 
 def compose_orientation(
-    att_rpy: FloatArray, R_wb: FloatArray, rpy_body: FloatArray
+    att_rpy: FloatArray,
+    R_wb: FloatArray,
+    rpy_body: FloatArray,
+    E_att: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """World orientation of a body-frame detection, with its Jacobians.
 
     ``R_w = R_wb R_b``. Returns ``rpy_w`` (3,), ``J_att`` = d rpy_w / d att_rpy (3, 3),
-    ``J_body`` = d rpy_w / d rpy_body (3, 3) and ``R_b`` (3, 3).
+    ``J_body`` = d rpy_w / d rpy_body (3, 3) and ``R_b`` (3, 3). ``E_att`` may pass
+    ``euler_rate_matrix(att_rpy)`` if the caller has it.
     """
     R_b = rpy_to_matrix(*rpy_body)
     rpy_w = matrix_to_rpy(R_wb @ R_b)
     Ew_inv = euler_rate_matrix_inv(rpy_w)
-    J_att = Ew_inv @ euler_rate_matrix(att_rpy)
+    J_att = Ew_inv @ (euler_rate_matrix(att_rpy) if E_att is None else E_att)
     J_body = Ew_inv @ R_wb @ euler_rate_matrix(rpy_body)
     return rpy_w, J_att, J_body, R_b
 
@@ -362,20 +365,24 @@ def landmark_observation(
     lp = x[o : o + 3]
     d = lp - x[POS]
     Rt = R_wb.T
-    rpy_w, J_att, J_body, _ = compose_orientation(att_rpy, R_wb, rpy_body)
+    E_att = euler_rate_matrix(att_rpy)
+    rpy_w, J_att, J_body, _ = compose_orientation(att_rpy, R_wb, rpy_body, E_att)
     h = np.concatenate((Rt @ d, x[o + 3 : o + 6]))
     z = np.concatenate((position_body, rpy_w))
     y = z - h
     y[3:6] = (y[3:6] + np.pi) % (2.0 * np.pi) - np.pi  # wrap the orientation innovation to +-pi
     cols = _landmark_cols(o)
-    Hc = np.zeros((6, 9))
-    Hc[0:3, 0:3] = -Rt  # eq. (15)
+    Hc = _HC_LANDMARK.copy()  # eq. (15): [[-R', R', 0], [0, 0, I]] on [p, l_p, l_rpy]
+    Hc[0:3, 0:3] = -Rt
     Hc[0:3, 3:6] = Rt
-    Hc[3:6, 6:9] = _I3
     # innovation noise from the attitude: z_pos - R(att)' d  with  d R' d / d att = R' [d]x E(att)
-    G = -(Rt @ skew(d) @ euler_rate_matrix(att_rpy))
+    G = -(Rt @ skew(d) @ E_att)
     R = detection_noise(J_body, C_det, G, J_att, Sigma_att)
     return LandmarkObservation(z=z, h=h, y=y, cols=cols, Hc=Hc, R=R)
+
+
+_HC_LANDMARK = np.zeros((6, 9))
+_HC_LANDMARK[3:6, 6:9] = np.eye(3)
 
 
 @lru_cache(maxsize=256)

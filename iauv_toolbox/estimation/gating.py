@@ -256,11 +256,13 @@ class SanityChecker:
         C = np.asarray(d.covariance, dtype=np.float64)
         if C.shape != (6, 6):
             return Rejection("wrong_shape", f"detection covariance must be (6, 6), is {C.shape}")
-        if not np.all(np.isfinite(C)):
+        if not np.isfinite(C).all():
             return Rejection("non_finite", "detection covariance is not finite")
-        if not np.allclose(C, C.T, rtol=1e-6, atol=1e-12):
+        if float(np.abs(C - C.T).max()) > 1e-9 * max(1.0, float(np.abs(C).max())):
             return Rejection("bad_covariance", "detection covariance is not symmetric")
-        if np.min(np.linalg.eigvalsh(0.5 * (C + C.T))) <= 0.0:
+        try:
+            np.linalg.cholesky(C)  # succeeds iff (symmetric) C is positive definite
+        except np.linalg.LinAlgError:
             return Rejection("bad_covariance", "detection covariance is not positive definite")
         rng = float(np.linalg.norm(d.position_body_m))
         if rng > self.cfg.sanity.detection_max_range_m:
