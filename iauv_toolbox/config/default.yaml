@@ -353,12 +353,27 @@ sim:
     # Slices of rendered capsules and cylinders (MuJoCo ``quality.numslices``); fewer is
     # faster with software OpenGL, funnel capsules are a few pixels wide [-].
     tessellation_slices: 8
+    # Multisample anti-aliasing samples of the offscreen buffer (MuJoCo
+    # ``quality.offsamples``; MuJoCo's default is 4). 0 = no anti-aliasing: with software
+    # OpenGL (llvmpipe) 4x MSAA more than doubles the frame time (resolving the multisampled
+    # buffer on read-back) and changes only edge pixels, which the water model and sensor noise
+    # soften anyway; it also keeps segmentation labels exact at edges [-].
+    antialias_samples: 0
+    # Spacing of the rendering grid of large visual planes such as the water surface
+    # (MuJoCo plane ``size[2]``) [m]. MuJoCo lights per vertex, but all lights here are
+    # directional and the surface has no specular term, so a coarse grid looks the same while a
+    # fine one costs ~5 ms per frame in vertex work (MuJoCo caps it at 200 x 200 cells).
+    plane_grid_m: 0.5
 # EKF-SLAM.
 estimation:
   # Spectral density q of the white acceleration noise of the constant-velocity model, body
   # axes [m^2/s^3]. eq. (4) uses sigma_n^2 = q / dt so the noise added over a time span does not
-  # depend on how often the filter predicts.
-  acceleration_noise_psd: [0.01, 0.01, 0.01]
+  # depend on how often the filter predicts. 0.05 covers the accelerations of the default PID
+  # flying 0.5 m depth / 1 m horizontal steps in the simulator (closed-loop DVL NIS max 7.3 of the
+  # 16 gate over 4 seeds; 0.02 already gated and reset once, 0.01 gated ~10 % of the readings):
+  # tests/estimation/test_ekf_recovery.py. Being white, it is then conservative while holding
+  # (mean DVL NIS ~0.4 against 3).
+  acceleration_noise_psd: [0.05, 0.05, 0.05]
   # Extra random walk on the NED position [m^2/s], beyond the paper's model: covers the
   # dead-reckoning drift that DVL scale-factor error (0.4 %) and AHRS heading bias (0.5 deg)
   # cause at ~0.5 m/s and white velocity noise does not (0 = the paper's eq. 5 alone).
@@ -443,6 +458,43 @@ estimation:
     detection_max_range_m: 15.0
     # A stamp this far ahead of the filter's time is rejected as a clock error [s].
     max_time_jump_s: 60.0
+  # Lock-out recovery (re-initialisation after persistent gating).
+  recovery:
+    # Switch recovery on (False = the paper's filter: a gated reading is simply dropped).
+    enabled: true
+    # DVL (5 Hz default): 3 gated readings over >= 0.35 s re-initialise the body velocity.
+    dvl:
+      # Consecutive gated readings before a reset [-] (>= 2: one reading is never enough).
+      min_gated: 3
+      # Time from the first to the latest gated reading of the streak before a reset [s].
+      min_duration_s: 0.35
+    # Pressure depth (10 Hz default): 5 gated readings over >= 0.4 s re-initialise z.
+    depth:
+      # Consecutive gated readings before a reset [-] (>= 2: one reading is never enough).
+      min_gated: 5
+      # Time from the first to the latest gated reading of the streak before a reset [s].
+      min_duration_s: 0.4
+    # USBL (1 Hz default): 3 gated fixes over >= 1.5 s re-initialise x, y, z.
+    usbl:
+      # Consecutive gated readings before a reset [-] (>= 2: one reading is never enough).
+      min_gated: 3
+      # Time from the first to the latest gated reading of the streak before a reset [s].
+      min_duration_s: 1.5
+    # GPS (1 Hz default): 3 gated fixes over >= 1.5 s re-initialise x, y.
+    gps:
+      # Consecutive gated readings before a reset [-] (>= 2: one reading is never enough).
+      min_gated: 3
+      # Time from the first to the latest gated reading of the streak before a reset [s].
+      min_duration_s: 1.5
+    # Per landmark (5 Hz detections): 5 gated detections over >= 1 s re-map it, if the vehicle
+    # estimate is healthy.
+    landmark:
+      # Consecutive gated readings before a reset [-] (>= 2: one reading is never enough).
+      min_gated: 5
+      # Time from the first to the latest gated reading of the streak before a reset [s].
+      min_duration_s: 1.0
+    # How many recent reset events ``stats.reset_log`` keeps [-].
+    log_length: 100
   # How many recent rejection messages ``stats`` keeps [-].
   rejection_log_length: 100
 # The ORB panel detector.
@@ -946,8 +998,6 @@ mission:
     clearance_m: 0.01
 # Loop rates and simulated trial starts.
 runtime:
-  # Rate of mission, guidance, controller and allocator [Hz].
-  control_rate_hz: 10.0
   # Run the panel detector on every n-th camera frame [-].
   detector_every_nth_frame: 1
   # Random starts of simulated trials.
@@ -962,6 +1012,9 @@ runtime:
     depth_range_m: [1.5, 3.8]
   # Fault injection (all off by default).
   faults:
+    # Miscalibrated camera mount: the algorithms believe the camera sits this far (body x, y,
+    # z) from where it is [m]. Biases every detection, hence the pre-docking pose.
+    camera_extrinsics_error_m: [0.0, 0.0, 0.0]
     camera_blackout:
       # Inject the blackout.
       enabled: false

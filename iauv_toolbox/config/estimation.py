@@ -85,18 +85,71 @@ class LandmarkConfig(StrictModel):
     """Factor applied to the detector's covariance before use [-]."""
 
 
+class RecoveryRule(StrictModel):
+    """When one update type counts as locked out: its readings have all been gated for a while.
+
+    A streak starts with the first gated reading after an accepted one and ends with the next
+    accepted reading. The states the sensor observes are re-initialised from the reading that
+    makes the streak reach BOTH ``min_gated`` readings AND ``min_duration_s`` seconds (first
+    to last gated stamp): the count alone would fire on a burst from a fast sensor, the time
+    alone on a single outlier after a dropout. An isolated outlier (a 0.5 m/s DVL spike, a 1 m
+    wrong detection) is therefore gated and never resets anything.
+    """
+
+    min_gated: int = Field(3, ge=2)
+    """Consecutive gated readings before a reset [-] (>= 2: one reading is never enough)."""
+    min_duration_s: float = Field(0.4, ge=0)
+    """Time from the first to the latest gated reading of the streak before a reset [s]."""
+
+
+class RecoveryConfig(StrictModel):
+    """Lock-out recovery: re-initialise states a sensor has persistently disagreed with.
+
+    A filter whose estimate has left its own covariance (an unmodelled hard acceleration, a
+    forced divergence) gates every reading that would bring it back and coasts on: a lock-out.
+    With recovery on, the states a sensor observes are set from its reading with the reading's
+    covariance and their cross-covariances zeroed (velocity from the DVL; depth from the
+    pressure sensor; x, y from GPS; x, y, z from USBL), counted as ``reset`` in the stats with
+    the reason and logged. A landmark whose detections have all been gated is re-mapped from
+    the detection (a new landmark by compounding, eq. 14 inverse) only while the vehicle
+    estimate is healthy: no DVL / depth / USBL / GPS streak in progress.
+    """
+
+    enabled: bool = True
+    """Switch recovery on (False = the paper's filter: a gated reading is simply dropped)."""
+    dvl: RecoveryRule = RecoveryRule(min_gated=3, min_duration_s=0.35)
+    """DVL (5 Hz default): 3 gated readings over >= 0.35 s re-initialise the body velocity."""
+    depth: RecoveryRule = RecoveryRule(min_gated=5, min_duration_s=0.4)
+    """Pressure depth (10 Hz default): 5 gated readings over >= 0.4 s re-initialise z."""
+    usbl: RecoveryRule = RecoveryRule(min_gated=3, min_duration_s=1.5)
+    """USBL (1 Hz default): 3 gated fixes over >= 1.5 s re-initialise x, y, z."""
+    gps: RecoveryRule = RecoveryRule(min_gated=3, min_duration_s=1.5)
+    """GPS (1 Hz default): 3 gated fixes over >= 1.5 s re-initialise x, y."""
+    landmark: RecoveryRule = RecoveryRule(min_gated=5, min_duration_s=1.0)
+    """Per landmark (5 Hz detections): 5 gated detections over >= 1 s re-map it, if the vehicle
+    estimate is healthy."""
+    log_length: int = Field(100, ge=1)
+    """How many recent reset events ``stats.reset_log`` keeps [-]."""
+
+
 class EstimationConfig(StrictModel):
     """EKF-SLAM navigation filter (paper §4).
 
     The noise defaults were calibrated so the filter is consistent (NEES inside its 95 %
     chi-square bounds over 50 Monte-Carlo runs) on the simulator's sensor models with their
-    default noise and biases; see tests/estimation/test_ekf_consistency.py.
+    default noise and biases (tests/estimation/test_ekf_consistency.py), and on closed-loop
+    flights of the default PID controller in the simulator (NEES in its bounds, no innovation
+    overconfident; tests/estimation/test_ekf_recovery.py).
     """
 
-    acceleration_noise_psd: Vec3 = (0.01, 0.01, 0.01)
+    acceleration_noise_psd: Vec3 = (0.05, 0.05, 0.05)
     """Spectral density q of the white acceleration noise of the constant-velocity model, body
     axes [m^2/s^3]. eq. (4) uses sigma_n^2 = q / dt so the noise added over a time span does not
-    depend on how often the filter predicts."""
+    depend on how often the filter predicts. 0.05 covers the accelerations of the default PID
+    flying 0.5 m depth / 1 m horizontal steps in the simulator (closed-loop DVL NIS max 7.3 of the
+    16 gate over 4 seeds; 0.02 already gated and reset once, 0.01 gated ~10 % of the readings):
+    tests/estimation/test_ekf_recovery.py. Being white, it is then conservative while holding
+    (mean DVL NIS ~0.4 against 3)."""
     position_noise_psd: Vec3 = (2e-4, 2e-4, 2e-4)
     """Extra random walk on the NED position [m^2/s], beyond the paper's model: covers the
     dead-reckoning drift that DVL scale-factor error (0.4 %) and AHRS heading bias (0.5 deg)
@@ -137,6 +190,8 @@ class EstimationConfig(StrictModel):
     """Late-measurement replay."""
     sanity: SanityConfig = SanityConfig()
     """Absurd-reading limits."""
+    recovery: RecoveryConfig = RecoveryConfig()
+    """Lock-out recovery (re-initialisation after persistent gating)."""
     rejection_log_length: int = Field(100, ge=1)
     """How many recent rejection messages ``stats`` keeps [-]."""
 

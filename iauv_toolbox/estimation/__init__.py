@@ -8,7 +8,7 @@
 """
 
 from .ekf_slam import EkfSlam, LandmarkEstimate
-from .gating import FilterStats, KindStats, Outcome, UpdateKind, UpdateResult
+from .gating import FilterStats, KindStats, Outcome, ResetEvent, UpdateKind, UpdateResult
 
 __all__ = [
     "EkfSlam",
@@ -16,6 +16,7 @@ __all__ = [
     "KindStats",
     "LandmarkEstimate",
     "Outcome",
+    "ResetEvent",
     "UpdateKind",
     "UpdateResult",
 ]

@@ -442,6 +442,57 @@ def augment(
     return x2, P2
 
 
+def reinitialise(
+    x: FloatArray, P: FloatArray, cols: Cols, z: FloatArray, R: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Re-initialise the states ``cols`` from a direct measurement ``z`` (lock-out recovery).
+
+    ``x[cols] = z``; ``P[cols, cols] = R``; the rows and columns of ``cols`` elsewhere are zeroed
+    (what was known about their correlation with the rest is discarded with the old value).
+    The result stays symmetric positive (semi-)definite: it is block diagonal in ``cols`` and
+    the rest, whose block is unchanged.
+
+    Parameters
+    ----------
+    x : (n,) state; P : (n, n) covariance.
+    cols : (m,) the state indices observed directly (a slice or index array).
+    z : (m,) measurement of those states; R : (m, m) its covariance.
+
+    Returns
+    -------
+    x, P : new arrays.
+    """
+    x = x.copy()
+    P = P.copy()
+    x[cols] = z
+    P[cols, :] = 0.0
+    P[:, cols] = 0.0
+    idx = np.arange(x.shape[0])[cols]
+    P[np.ix_(idx, idx)] = R
+    return x, P
+
+
+def reinitialise_landmark(
+    x: FloatArray, P: FloatArray, slot: int, l: FloatArray, G_p: FloatArray, N: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Re-map landmark ``slot`` as if first seen now: pose ``l`` (6,) = g(p, z) with
+    ``P_ll = G_p P_pp G_p' + N``, ``P_lx = G_p P[p, :]`` (as :func:`augment`), its old
+    correlations discarded. Returns new ``x``, ``P``."""
+    o = landmark_offset(slot)
+    s = slice(o, o + LANDMARK_DIM)
+    x = x.copy()
+    P = P.copy()
+    x[s] = l
+    P[s, :] = 0.0
+    P[:, s] = 0.0
+    Plx = G_p @ P[POS, :]  # the landmark's own columns are zero here
+    P[s, :] = Plx
+    P[:, s] = Plx.T
+    Pll = G_p @ P[POS, POS] @ G_p.T + N
+    P[s, s] = 0.5 * (Pll + Pll.T)
+    return x, P
+
+
 def wrap_landmark_angles(x: FloatArray) -> None:
     """Wrap every landmark's orientation into [-pi, pi) in place."""
     if x.shape[0] > VEHICLE_DIM:

@@ -28,6 +28,13 @@ Behaviour
 - Every update is chi-square gated (``cfg.gates``); NaN, inf, wrong shapes and absurd readings
   (``cfg.sanity``) are rejected before they reach the state. Nothing raises on bad input: each
   call returns an :class:`UpdateResult` and the reason is counted in :attr:`stats`.
+- Lock-out recovery (``cfg.recovery``): when every reading of one sensor has been gated for
+  ``min_gated`` readings AND ``min_duration_s`` seconds, the states it observes are
+  re-initialised from the reading (velocity from the DVL, z from depth, x y from GPS, x y z from
+  USBL) with its covariance, their cross-covariances zeroed; a landmark likewise re-mapped from
+  the detection while no vehicle sensor is in such a streak. Outcome ``RESET``, counted in
+  ``stats[kind].reset``, the event in ``stats.reset_log`` and logged (``logging`` WARNING).
+  An isolated outlier is still only gated.
 - Initialisation from GPS + a recent depth reading, or from USBL; velocity zero; no landmarks.
   Never from ground truth. A landmark enters on its first sighting (or after
   ``landmarks.confirm_sightings`` consistent ones) by compounding the vehicle pose with the
@@ -40,6 +47,7 @@ Behaviour
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -62,16 +70,30 @@ from ..types import BodyTwist, FloatArray, NedPose, VehicleState
 from . import ekf_math as em
 from .gating import (
     FilterStats,
+    GateStreak,
     Outcome,
     Rejection,
+    ResetEvent,
     SanityChecker,
     UpdateKind,
     UpdateResult,
+    extend_streak,
+    is_locked_out,
     passes_gate,
 )
 from .replay import AttitudeHistory, AttitudeSample, ReplayBuffer
 
 __all__ = ["EkfSlam", "LandmarkEstimate"]
+
+_log = logging.getLogger(__name__)
+
+_RESET_STATES = {
+    UpdateKind.DVL: "velocity",
+    UpdateKind.DEPTH: "depth",
+    UpdateKind.GPS: "x, y",
+    UpdateKind.USBL: "x, y, z",
+}
+_VEHICLE_KINDS = tuple(_RESET_STATES)
 
 
 @dataclass(frozen=True)
@@ -110,6 +132,8 @@ class _State:
     last_seen: list[float] = field(default_factory=list)
     candidates: dict[str, _Candidate] = field(default_factory=dict)
     last_depth: tuple[float, float] | None = None
+    streaks: dict[str, GateStreak] = field(default_factory=dict)
+    """Gate streaks by update kind value, or ``"landmark:<id>"`` (lock-out recovery)."""
 
     def copy(self) -> _State:
         return _State(
@@ -122,6 +146,7 @@ class _State:
             list(self.last_seen),
             dict(self.candidates),
             self.last_depth,
+            dict(self.streaks),
         )
 
 
@@ -166,6 +191,14 @@ class EkfSlam:
             UpdateKind.DVL: cfg.gates.dvl,
             UpdateKind.LANDMARK: cfg.gates.landmark,
         }
+        rc = cfg.recovery
+        self._rules = {
+            UpdateKind.DVL: rc.dvl,
+            UpdateKind.DEPTH: rc.depth,
+            UpdateKind.GPS: rc.gps,
+            UpdateKind.USBL: rc.usbl,
+            UpdateKind.LANDMARK: rc.landmark,
+        }
         self.reset()
 
     @classmethod
@@ -185,8 +218,10 @@ class EkfSlam:
             keep_s=r.window_s + 2.0 * self.cfg.ahrs_timeout_s, max_gap_s=self.cfg.ahrs_timeout_s
         )
         self._newest_s = -math.inf
+        self._last_reset: ResetEvent | None = None
         self.stats = FilterStats()
         self.stats.recent = type(self.stats.recent)(maxlen=self.cfg.rejection_log_length)
+        self.stats.reset_log = type(self.stats.reset_log)(maxlen=self.cfg.recovery.log_length)
 
     # ------------------------------------------------------------------ public queries
 
@@ -399,17 +434,65 @@ class EkfSlam:
                 if res.outcome != e.outcome:
                     self.stats[k].add(e.outcome, -1)
                     self.stats[k].add(res.outcome)
+                    if res.outcome is Outcome.RESET:
+                        self._log_reset(res)
             e.outcome = res.outcome
             buf.maybe_snapshot(self._s.t, index, self._s.copy)
         return result
 
     def _count(self, res: UpdateResult) -> None:
         self.stats[res.kind].add(res.outcome)
+        if res.outcome is Outcome.RESET:
+            self._log_reset(res)
         if res.code:
             self.stats.reasons[(res.kind.value, res.code)] += 1
             self.stats.recent.append(
                 f"t={res.stamp_s:.3f} {res.kind.value} {res.outcome.value}: {res.reason}"
             )
+
+    def _log_reset(self, res: UpdateResult) -> None:
+        """Record a lock-out recovery (the event was stashed by :meth:`_gated`)."""
+        ev = self._last_reset
+        if ev is None or ev.stamp_s != res.stamp_s or ev.kind is not res.kind:
+            return
+        self.stats.reset_log.append(ev)
+        _log.warning("EKF lock-out recovery at t=%.3f s: %s", ev.stamp_s, ev.reason)
+
+    def _gated(
+        self, s: _State, kind: UpdateKind, key: str, t: float, d2: float, msg: str
+    ) -> tuple[UpdateResult, GateStreak]:
+        """A gated reading: extend its streak and say whether it locks the states out
+        (``outcome`` RESET: the caller re-initialises them) or is simply GATED."""
+        streak = extend_streak(s.streaks.get(key), t)
+        s.streaks[key] = streak
+        rule = self._rules[kind]
+        if self.cfg.recovery.enabled and is_locked_out(streak, rule.min_gated, rule.min_duration_s):
+            if kind is UpdateKind.LANDMARK and not self._vehicle_healthy(s, t):
+                return UpdateResult(kind, Outcome.GATED, t, msg, "gate", d2), streak
+            del s.streaks[key]
+            lid = key.partition(":")[2]
+            ev = ResetEvent(
+                stamp_s=t,
+                kind=kind,
+                states=f"landmark {lid}" if lid else _RESET_STATES[kind],
+                n_gated=streak.count,
+                gated_for_s=streak.last_s - streak.first_s,
+                last_nis=d2,
+                landmark_id=lid,
+            )
+            self._last_reset = ev
+            return UpdateResult(kind, Outcome.RESET, t, ev.reason, "lockout_reset", d2), streak
+        return UpdateResult(kind, Outcome.GATED, t, msg, "gate", d2), streak
+
+    def _vehicle_healthy(self, s: _State, t: float) -> bool:
+        """No DVL / depth / GPS / USBL gate streak whose latest gated reading is more recent
+        than the landmark rule's ``min_duration_s`` (the vehicle estimate itself is trusted)."""
+        window = self.cfg.recovery.landmark.min_duration_s
+        for k in _VEHICLE_KINDS:
+            st = s.streaks.get(k.value)
+            if st is not None and t - st.last_s <= window:
+                return False
+        return True
 
     def _apply(
         self, s: _State, kind: UpdateKind, t: float, m: object, quiet: bool = False
@@ -478,14 +561,13 @@ class EkfSlam:
         inn = em.innovation(s.P, y, cols, Hc, R)
         gate = self._gates[kind]
         if not passes_gate(inn.d2, gate):
-            return UpdateResult(
-                kind,
-                Outcome.GATED,
-                t,
-                f"innovation {np.round(y, 4).tolist()}: d2 = {inn.d2:.1f} > gate {gate}",
-                "gate",
-                inn.d2,
-            )
+            msg = f"innovation {np.round(y, 4).tolist()}: d2 = {inn.d2:.1f} > gate {gate}"
+            res, _ = self._gated(s, kind, kind.value, t, inn.d2, msg)
+            if res.outcome is Outcome.RESET:
+                assert Hc is None  # direct measurements only: the states are set from the reading
+                s.x, s.P = em.reinitialise(s.x, s.P, cols, z, R)
+            return res
+        s.streaks.pop(kind.value, None)
         s.x, s.P, _ = em.joseph_update(s.x, s.P, inn, cols, Hc, R)
         return UpdateResult(kind, Outcome.APPLIED, t, nis=inn.d2)
 
@@ -537,15 +619,18 @@ class EkfSlam:
             )
             inn = em.innovation(s.P, ob.y, ob.cols, ob.Hc, ob.R)
             gate = self._gates[kind]
+            key = f"landmark:{lid}"
             if not passes_gate(inn.d2, gate):
-                return UpdateResult(
-                    kind,
-                    Outcome.GATED,
-                    t,
-                    f"landmark {lid!r}: d2 = {inn.d2:.1f} > gate {gate}",
-                    "gate",
-                    inn.d2,
-                )
+                msg = f"landmark {lid!r}: d2 = {inn.d2:.1f} > gate {gate}"
+                res, _ = self._gated(s, kind, key, t, inn.d2, msg)
+                if res.outcome is Outcome.RESET:
+                    l, G_p, N, _ = em.landmark_from_detection(
+                        s.x, att.R, att.rpy, d.position_body_m, d.rpy_body_rad, C, self._Sigma_att
+                    )
+                    s.x, s.P = em.reinitialise_landmark(s.x, s.P, k, l, G_p, N)
+                    s.last_seen[k] = t
+                return res
+            s.streaks.pop(key, None)
             x, P, _ = em.joseph_update(s.x, s.P, inn, ob.cols, ob.Hc, ob.R)
             em.wrap_landmark_angles(x)
             s.x, s.P = x, P

@@ -52,6 +52,8 @@ class Outcome(Enum):
     """A sighting of a landmark not yet confirmed (candidate validation)."""
     GATED = "gated"
     """Rejected by the chi-square gate (innovation too large for its covariance)."""
+    RESET = "reset"
+    """Persistently gated (``recovery``): the states it observes were re-initialised from it."""
     INVALID = "invalid"
     """Rejected before reaching the filter: NaN/inf, wrong shape, absurd value."""
     SKIPPED = "skipped"
@@ -85,7 +87,12 @@ class UpdateResult:
     @property
     def accepted(self) -> bool:
         """True if the measurement changed the estimate (or the attitude input)."""
-        return self.outcome in (Outcome.APPLIED, Outcome.INITIALISED, Outcome.LANDMARK_CREATED)
+        return self.outcome in (
+            Outcome.APPLIED,
+            Outcome.INITIALISED,
+            Outcome.LANDMARK_CREATED,
+            Outcome.RESET,
+        )
 
 
 @dataclass
@@ -98,6 +105,7 @@ class KindStats:
     landmark_created: int = 0
     candidate: int = 0
     gated: int = 0
+    reset: int = 0
     invalid: int = 0
     skipped: int = 0
     too_late: int = 0
@@ -106,6 +114,56 @@ class KindStats:
 
     def add(self, outcome: Outcome, n: int = 1) -> None:
         setattr(self, outcome.value, getattr(self, outcome.value) + n)
+
+
+@dataclass(frozen=True)
+class ResetEvent:
+    """One lock-out recovery: which update type (and landmark) re-initialised which states."""
+
+    stamp_s: float
+    kind: UpdateKind
+    states: str
+    """What was re-initialised: "velocity", "depth", "x, y", "x, y, z" or "landmark <id>"."""
+    n_gated: int
+    """Consecutive gated readings of the streak, the resetting one included [-]."""
+    gated_for_s: float
+    """Time from the first gated reading of the streak to the resetting one [s]."""
+    last_nis: float
+    """Squared Mahalanobis distance of the resetting reading [-]."""
+    landmark_id: str = ""
+
+    @property
+    def reason(self) -> str:
+        """Human-readable reason."""
+        what = f"landmark {self.landmark_id!r}" if self.landmark_id else self.kind.value
+        return (
+            f"{what}: {self.n_gated} consecutive readings gated over {self.gated_for_s:.2f} s "
+            f"(last d2 = {self.last_nis:.1f}): {self.states} re-initialised from the reading"
+        )
+
+
+@dataclass(frozen=True)
+class GateStreak:
+    """Consecutive gated readings of one update type (or one landmark) since its last accepted
+    reading: how many, and the stamps of the first and latest [s]."""
+
+    count: int
+    first_s: float
+    last_s: float
+
+
+def extend_streak(streak: GateStreak | None, t: float) -> GateStreak:
+    """The streak after one more gated reading at ``t`` [s]."""
+    if streak is None:
+        return GateStreak(1, t, t)
+    return GateStreak(streak.count + 1, streak.first_s, max(streak.last_s, t))
+
+
+def is_locked_out(streak: GateStreak, min_gated: int, min_duration_s: float) -> bool:
+    """True if a streak is persistent enough for a reset: at least ``min_gated`` readings AND
+    at least ``min_duration_s`` [s] from the first to the latest."""
+    # 1 us slack: stamps on a sensor grid (0.1 k) must not miss the duration by rounding
+    return streak.count >= min_gated and streak.last_s - streak.first_s >= min_duration_s - 1e-6
 
 
 @dataclass
@@ -119,6 +177,8 @@ class FilterStats:
     recent: deque[str] = field(default_factory=lambda: deque(maxlen=100))
     ahrs_stale_events: int = 0
     """Times a DVL or landmark update found the attitude older than ``ahrs_timeout_s``."""
+    reset_log: deque[ResetEvent] = field(default_factory=lambda: deque(maxlen=100))
+    """Recent lock-out recoveries (``recovery``), oldest first."""
 
     def __getitem__(self, kind: UpdateKind | str) -> KindStats:
         return self.per_kind[UpdateKind(kind) if isinstance(kind, str) else kind]
