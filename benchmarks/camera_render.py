@@ -10,8 +10,12 @@ the 2 m approach point looking at the panel):
   (``beer_lambert`` = default, ``mujoco_fog``, ``clear``), wall clock; ``..._cpu`` by process
   CPU time (less sensitive to other load on the machine).
 * ``render_pass_ms``: one OpenGL colour + depth pass and read-back alone.
-* ``water_model_ms``: the per-pixel attenuation / veiling-light model alone.
+* ``water_model_ms``: the per-pixel attenuation / veiling-light model alone
+  (:func:`sim.camera.underwater_image` from a range image); ``water_in_renderer_ms``: the
+  renderer's own path from the depth buffer (transmission straight from the buffer).
 * ``context_ms``: creating a renderer (OpenGL context, textures).
+* ``antialias_samples``: the offscreen multisampling in use; ``--antialias N`` overrides it
+  (``--antialias 4 --plane-grid 0.01`` reproduces the settings before they were configurable).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from iauv_toolbox.config import load_config  # noqa: E402
 from iauv_toolbox.geometry.layout import pose_in_front  # noqa: E402
 from iauv_toolbox.types import NedPose  # noqa: E402
 from sim import Simulator  # noqa: E402
-from sim.camera import CameraRenderer, underwater_image  # noqa: E402
+from sim.camera import CameraRenderer, _water, underwater_image  # noqa: E402
 
 
 def _time(f, n: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
@@ -46,15 +50,26 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=30, help="frames per measurement")
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--antialias", type=int, default=None, help="MSAA samples (default: config)")
+    ap.add_argument("--plane-grid", type=float, default=None, help="plane grid [m] (config)")
     args = ap.parse_args()
+    optics: dict[str, object] = {}
+    if args.antialias is not None:
+        optics["antialias_samples"] = args.antialias
+    if args.plane_grid is not None:
+        optics["plane_grid_m"] = args.plane_grid
     cfg = load_config(
-        overrides={"vehicle": {"camera": {"width_px": args.width, "height_px": args.height}}}
+        overrides={
+            "vehicle": {"camera": {"width_px": args.width, "height_px": args.height}},
+            "sim": {"optics": optics},
+        }
     )
     p, yaw = pose_in_front(cfg.panel, cfg.mission.approach_distance_m)
     out: dict[str, object] = {
         "width_px": args.width,
         "height_px": args.height,
         "lp_num_threads": os.environ.get("LP_NUM_THREADS"),
+        "antialias_samples": cfg.sim.optics.antialias_samples,
     }
     with Simulator(cfg, seed=0, camera=False) as sim:
         sim.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
@@ -62,17 +77,19 @@ def main() -> None:
         r = CameraRenderer(sim.model, cfg, rng=np.random.default_rng(0))
         out["context_ms"] = (time.perf_counter() - t0) * 1e3
         for model in ("beer_lambert", "mujoco_fog", "clear"):
-            r.set_optics(load_config(overrides={"sim": {"optics": {"model": model}}}).sim.optics)
+            r.set_optics(cfg.sim.optics.model_copy(update={"model": model}))
             wall, cpu = _time(lambda: r.render(sim.data, 0.0), args.frames)
             out[f"frame_ms_{model}"] = round(wall, 2)
             out[f"frame_ms_{model}_cpu"] = round(cpu, 2)
         r.set_optics(cfg.sim.optics)
         wall, cpu = _time(lambda: r._render_pass(sim.data, depth=True), args.frames)
         out["render_pass_ms"] = round(wall, 2)
-        rgb = np.ascontiguousarray(r._rgb[::-1])
         rng = r.render_range(sim.data)
+        rgb = np.ascontiguousarray(r._rgb[::-1])
         wall, cpu = _time(lambda: underwater_image(rgb, rng, cfg.sim.optics), args.frames)
         out["water_model_ms"] = round(wall, 2)
+        wall, cpu = _time(lambda: _water(r._rgb, r._transmission_up(), r._tables), args.frames)
+        out["water_in_renderer_ms"] = round(wall, 2)
         r.close()
     print(json.dumps(out))
 

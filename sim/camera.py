@@ -80,6 +80,36 @@ def _decode_lut() -> NDArray[np.float32]:
 _DECODE = _decode_lut()
 
 
+class _WaterTables:
+    """Per-optics constants of the water model, folded so that a frame is a few OpenCV passes.
+
+    With ``J`` the decoded radiance, ``t = exp(-beta r)`` and the output gamma-encoded in
+    counts, ``255 I^(1/2) = (255^2 B + t (255^2 J - 255^2 B))^(1/2)``: the look-up table
+    gives ``255^2 J`` (one table for all channels: a per-channel table is twice as slow in
+    OpenCV), ``veil`` is the scalar ``255^2 B_c`` and ``neg_beta`` scales the range.
+    """
+
+    def __init__(self, optics: WaterOpticsConfig) -> None:
+        s2 = np.float32(255.0**2)
+        self.lut = np.ascontiguousarray(_DECODE * s2, dtype=np.float32)
+        B = np.asarray(optics.veiling_light_rgb, dtype=np.float64) * float(s2)
+        self.veil = (float(B[0]), float(B[1]), float(B[2]), 0.0)
+        self.neg_veil = (-float(B[0]), -float(B[1]), -float(B[2]), 0.0)
+        self.neg_beta = tuple(-float(b) for b in optics.attenuation_rgb_1_m()) + (0.0,)
+
+
+def _transmission(range_m: NDArray[np.float32], w: _WaterTables) -> NDArray:
+    """exp(-beta_c r), (H, W, 3) float32, from a contiguous (H, W) float32 range [m]."""
+    return cv2.exp(cv2.multiply(cv2.merge([range_m, range_m, range_m]), w.neg_beta))
+
+
+def _water(rgb: NDArray[np.uint8], t: NDArray, w: _WaterTables) -> NDArray:
+    """``underwater_image`` from the transmission ``t`` (any row order, contiguous)."""
+    # I = J t + B (1 - t) = B + t (J - B), gamma-encoded: 255 sqrt(I)
+    d = cv2.add(cv2.LUT(rgb, w.lut), w.neg_veil)
+    return cv2.sqrt(cv2.add(cv2.multiply(d, t), w.veil))
+
+
 def underwater_image(
     rgb: NDArray[np.uint8], range_m: NDArray[np.float32], optics: WaterOpticsConfig
 ) -> NDArray[np.float32]:
@@ -104,12 +134,9 @@ def underwater_image(
     if range_m.shape != rgb.shape[:2]:
         raise ValueError(f"range_m must be {rgb.shape[:2]}, is {range_m.shape}")
     r = np.ascontiguousarray(range_m, dtype=np.float32)
-    lin = cv2.LUT(rgb, _DECODE)  # J, linear radiance
-    B = optics.veiling_light_rgb
-    ts = [cv2.exp(r * np.float32(-b)) for b in optics.attenuation_rgb_1_m()]  # exp(-beta_c r)
-    veil = cv2.merge([np.float32(bc) - np.float32(bc) * tc for bc, tc in zip(B, ts, strict=True)])
-    out = cv2.add(cv2.multiply(lin, cv2.merge(ts)), veil)  # I = J t + B (1 - t)
-    return np.asarray(cv2.sqrt(out) * np.float32(255.0), dtype=np.float32)  # gamma-encode
+    w = _WaterTables(optics)
+    out = _water(np.ascontiguousarray(rgb), _transmission(r, w), w)
+    return np.asarray(out, dtype=np.float32)
 
 
 class CameraRenderer:
@@ -131,6 +158,10 @@ class CameraRenderer:
     Rendering is offscreen (``MUJOCO_GL=egl`` by default) with MuJoCo's OpenGL renderer, the
     one ``mujoco.Renderer`` wraps; colour and depth are read from the same pass (``mujoco.
     Renderer`` reads one of them per pass, which would double the cost of the water model).
+    The offscreen buffer's multisampling is set from ``sim.optics.antialias_samples`` when the
+    context is made (default 0: 4x MSAA more than doubles the frame time with software OpenGL).
+    The water model and the noise work on the buffers as read (rows bottom-up); only the 8-bit
+    result is flipped.
 
     The renderer owns the camera's intrinsics and mount: before every frame it writes ``fovy``
     and, when the camera sits on the ``vehicle`` body, its position and orientation from the
@@ -169,6 +200,13 @@ class CameraRenderer:
         self.K = camera_matrix(cam.hfov_deg, cam.width_px, cam.height_px)
         self.R_body_camera = camera_to_body_rotation(np.radians(cam.mount_rpy_deg))
         self.t_body_camera_m = np.asarray(cam.position_m, dtype=np.float64)
+        # OpenGL rows run bottom-up: the water model works on the buffers as read, with the
+        # ray factor (and the noise bank) stored bottom-up too; only the 8-bit result is flipped
+        self._ray_up = np.ascontiguousarray(
+            ray_length_factor(self.K, cam.width_px, cam.height_px)[::-1]
+        )
+        # the offscreen buffer's multisampling is fixed when the context is made
+        model.vis.quality.offsamples = o.antialias_samples
         self._gl = mujoco.GLContext(cam.width_px, cam.height_px)
         self._gl.make_current()
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
@@ -183,7 +221,6 @@ class CameraRenderer:
         self._option = mujoco.MjvOption()
         self._rgb = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
         self._depth = np.empty((cam.height_px, cam.width_px), dtype=np.float32)
-        self._ray = ray_length_factor(self.K, cam.width_px, cam.height_px)
         self._pad = 32
         self.reset(self._rng)
         self.frames_rendered = 0
@@ -193,9 +230,10 @@ class CameraRenderer:
         """Re-seed the pixel noise (a new run)."""
         self._rng = rng
         # sensor noise: a fixed bank of unit normals, cropped at a random offset per frame
-        self._noise = rng.standard_normal(
+        noise = rng.standard_normal(
             (self.height_px + self._pad, self.width_px + self._pad, 3), dtype=np.float32
         )
+        self._noise_up = np.ascontiguousarray(noise[::-1])  # bottom-up, like the GL buffers
 
     @property
     def optics(self) -> WaterOpticsConfig:
@@ -227,6 +265,13 @@ class CameraRenderer:
         c = -(f + n) / (f - n)
         d = -2.0 * f * n / (f - n)
         self._zc, self._zd = -0.5 * c - 0.5, -0.5 * d
+        self._range_num = self._ray_up * np.float32(self._zd)  # range = ray zd / (depth + zc)
+        self._tables = _WaterTables(o)
+        # exponent of the transmission per channel: -beta_c r = (-beta_c ray zd) / (depth + zc)
+        self._expo_num = np.asarray(
+            cv2.multiply(cv2.merge([self._range_num] * 3), self._tables.neg_beta),
+            dtype=np.float32,
+        )
         F = mujoco.mjtRndFlag
         self._scene.flags[F.mjRND_SHADOW] = o.shadows
         self._scene.flags[F.mjRND_REFLECTION] = False
@@ -271,10 +316,18 @@ class CameraRenderer:
             np.copyto(self._scene.flags, saved)
         mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, self._con)
 
+    def _range_up_m(self) -> NDArray[np.float32]:
+        """Range [m] of the depth buffer as read (rows bottom-up)."""
+        den = cv2.add(self._depth, self._zc)  # metric depth = zd / (depth + zc)
+        return np.asarray(cv2.divide(self._range_num, den), dtype=np.float32)
+
+    def _transmission_up(self) -> NDArray:
+        """exp(-beta_c r) of the depth buffer as read, (H, W, 3) (rows bottom-up)."""
+        den = cv2.add(self._depth, self._zc)
+        return cv2.exp(cv2.divide(self._expo_num, cv2.merge([den, den, den])))
+
     def _range_m(self) -> NDArray[np.float32]:
-        # OpenGL rows run bottom-up
-        z = np.float32(self._zd) / (self._depth[::-1] + np.float32(self._zc))  # metric depth
-        return np.asarray(cv2.multiply(z, self._ray), dtype=np.float32)
+        return np.ascontiguousarray(self._range_up_m()[::-1])
 
     # -- public --------------------------------------------------------------------------------
 
@@ -301,17 +354,19 @@ class CameraRenderer:
         o = self._optics
         water = o.model == "beer_lambert"
         self._render_pass(data, depth=water)
-        rgb = np.ascontiguousarray(self._rgb[::-1])
+        # all per-pixel work on the buffers as read (bottom-up rows), flipped once at the end
         if water:
-            img = underwater_image(rgb, self._range_m(), o)
+            img = _water(self._rgb, self._transmission_up(), self._tables)
         else:
-            img = rgb.astype(np.float32)
+            img = self._rgb.astype(np.float32)
         if o.pixel_noise_std > 0.0:
             i, j = self._rng.integers(0, self._pad, size=2)
-            n = self._noise[i : i + self.height_px, j : j + self.width_px]
-            img = np.asarray(cv2.scaleAdd(n, float(o.pixel_noise_std), img), dtype=np.float32)
+            # rows pad - i ... of the flipped bank are rows i ... of the top-down one
+            k = self._pad - int(i)
+            n = self._noise_up[k : k + self.height_px, j : j + self.width_px]
+            img = cv2.scaleAdd(n, float(o.pixel_noise_std), img)
         self.frames_rendered += 1
-        out = cv2.convertScaleAbs(img)  # round and saturate to uint8
+        out = cv2.flip(cv2.convertScaleAbs(img), 0)  # round, saturate to uint8, rows top-down
         return np.asarray(out, dtype=np.uint8)
 
     def render(self, data: mujoco.MjData, stamp_s: float) -> CameraFrame:

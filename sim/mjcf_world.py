@@ -164,8 +164,10 @@ class _Geoms:
         half_size: tuple[float, float],
         cls: str,
         extra: str = "",
+        grid_m: float = 0.01,
     ) -> None:
-        """Visual plane whose local x, y axes are the given local-frame directions."""
+        """Visual plane whose local x, y axes are the given local-frame directions; ``grid_m``
+        is the spacing of its rendering grid [m] (MuJoCo lights planes per grid vertex)."""
         xy = np.concatenate(
             [frd_to_mj(np.asarray(x_axis, float)), frd_to_mj(np.asarray(y_axis, float))]
         )
@@ -174,7 +176,7 @@ class _Geoms:
             None,
             cls,
             f'type="plane" pos="{_f(frd_to_mj(np.asarray(center, float)))}" xyaxes="{_f(xy)}" '
-            f'size="{half_size[0]:.6g} {half_size[1]:.6g} 0.01" {extra}',
+            f'size="{half_size[0]:.6g} {half_size[1]:.6g} {grid_m:.6g}" {extra}',
         )
 
 
@@ -424,6 +426,7 @@ def _tank(geoms: _Geoms, cfg: Config) -> None:
         half_size=(n / 2, e / 2),
         cls="visual",
         extra='material="water_surface"',
+        grid_m=cfg.sim.optics.plane_grid_m,
     )
 
 
@@ -505,7 +508,8 @@ def _visual(cfg: Config, width_px: int, height_px: int) -> str:
         [
             f'<global offwidth="{max(width_px, 640)}" offheight="{max(height_px, 480)}"/>',
             f'<quality shadowsize="{4096 if o.shadows else 0}" numslices="{o.tessellation_slices}" '
-            f'numstacks="{max(3, o.tessellation_slices // 2)}" numquads="1"/>',
+            f'numstacks="{max(3, o.tessellation_slices // 2)}" numquads="1" '
+            f'offsamples="{o.antialias_samples}"/>',
             f'<headlight ambient="{o.ambient_light:.4g} {o.ambient_light:.4g} {o.ambient_light:.4g}" '
             f'diffuse="{o.headlight:.4g} {o.headlight:.4g} {o.headlight:.4g}" specular="0.05 0.05 0.05"/>',
             f'<map fogstart="0" fogend="{o.visibility_m() / _nominal_extent(cfg):.6g}" '

@@ -61,6 +61,17 @@ class WaterOpticsConfig(StrictModel):
     """Slices of rendered capsules and cylinders (MuJoCo ``quality.numslices``); fewer is
     faster with software OpenGL, funnel capsules are a few pixels wide [-].
     """
+    antialias_samples: int = Field(0, ge=0, le=16)
+    """Multisample anti-aliasing samples of the offscreen buffer (MuJoCo
+    ``quality.offsamples``; MuJoCo's default is 4). 0 = no anti-aliasing: with software
+    OpenGL (llvmpipe) 4x MSAA more than doubles the frame time (resolving the multisampled
+    buffer on read-back) and changes only edge pixels, which the water model and sensor noise
+    soften anyway; it also keeps segmentation labels exact at edges [-]."""
+    plane_grid_m: float = Field(0.5, gt=0.0)
+    """Spacing of the rendering grid of large visual planes such as the water surface
+    (MuJoCo plane ``size[2]``) [m]. MuJoCo lights per vertex, but all lights here are
+    directional and the surface has no specular term, so a coarse grid looks the same while a
+    fine one costs ~5 ms per frame in vertex work (MuJoCo caps it at 200 x 200 cells)."""
 
     _nn = field_validator("absorption_rgb_1_m", "scattering_rgb_1_m", "veiling_light_rgb")(
         nonnegative_each

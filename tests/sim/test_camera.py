@@ -25,7 +25,7 @@ from iauv_toolbox.geometry.layout import panel_frame, pose_in_front  # noqa: E40
 from iauv_toolbox.geometry.rotations import rpy_to_matrix  # noqa: E402
 from iauv_toolbox.types import NedPose  # noqa: E402
 from sim import Simulator  # noqa: E402
-from sim.camera import CameraRenderer  # noqa: E402
+from sim.camera import CameraRenderer, ray_length_factor, underwater_image  # noqa: E402
 from sim.mjcf_world import resolve_data_file  # noqa: E402
 
 CLEAR = {"sim": {"optics": {"model": "clear", "pixel_noise_std": 0.0}}}
@@ -243,3 +243,58 @@ def test_pixel_noise_std_within_10pct_and_seeded(
     # rounding to integers adds 1/12 count^2 of variance
     expected = math.sqrt(cfg.sim.optics.pixel_noise_std**2 + 1.0 / 12.0)
     assert diff.std() == pytest.approx(expected, rel=0.1)
+
+
+def test_water_model_matches_the_equation_in_float64_within_0p01_counts(cfg: Config) -> None:
+    """underwater_image (folded float32 OpenCV passes) equals 255 sqrt(J t + B (1 - t)) with
+    J = (v / 255)^2, t = exp(-beta r), evaluated in float64, to 0.01 counts."""
+    rng = np.random.default_rng(1)
+    rgb = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    r_m = rng.uniform(0.05, 30.0, (48, 64)).astype(np.float32)
+    o = _optics(_water(4.0))
+    t = np.exp(-np.asarray(o.attenuation_rgb_1_m()) * r_m[..., None].astype(float))
+    J = (rgb / 255.0) ** 2
+    want = 255.0 * np.sqrt(J * t + np.asarray(o.veiling_light_rgb) * (1.0 - t))
+    assert np.abs(underwater_image(rgb, r_m, o) - want).max() < 0.01
+
+
+def test_frame_equals_reference_pipeline_on_the_read_buffers_within_1_count(
+    sim: Simulator, r: CameraRenderer, cfg: Config
+) -> None:
+    """The frame (water on the bottom-up GL buffers, noise from the flipped bank, one final
+    flip) equals the plain top-down pipeline on the same buffers to 1 count: same
+    orientation, same noise pixels for the seed."""
+    sim.reset(_pose(cfg, 1.5, 0.1, 5.0))
+    seed, o = 7, cfg.sim.optics
+    r.reset(np.random.default_rng(seed))
+    img = r.render(sim.data, 0.0).image.astype(float)
+    rgb = r._rgb[::-1]
+    n, f = o.near_clip_m, o.far_clip_m
+    z = (2.0 * f * n / (f - n)) / (2.0 * r._depth[::-1].astype(float) - 1.0 + (f + n) / (f - n))
+    ray = ray_length_factor(r.K, r.width_px, r.height_px)
+    t = np.exp(-np.asarray(o.attenuation_rgb_1_m()) * (z * ray)[..., None])
+    want = 255.0 * np.sqrt((rgb / 255.0) ** 2 * t + np.asarray(o.veiling_light_rgb) * (1.0 - t))
+    g = np.random.default_rng(seed)
+    bank = g.standard_normal((r.height_px + r._pad, r.width_px + r._pad, 3), dtype=np.float32)
+    i, j = g.integers(0, r._pad, size=2)
+    want = want + o.pixel_noise_std * bank[i : i + r.height_px, j : j + r.width_px]
+    assert np.abs(img - np.clip(np.round(want), 0, 255)).max() <= 1.0
+
+
+def test_without_antialiasing_mean_change_below_0p5_counts_and_under_3pct_pixels_over_3(
+    sim: Simulator, cfg: Config
+) -> None:
+    """The default (no MSAA, much faster in software OpenGL) against 4x MSAA at the 2 m
+    approach point, noise off: mean |difference| < 0.5 counts and fewer than 3 % of the
+    pixel channels differ by more than 3 counts (only edges change)."""
+    sim.reset(_pose(cfg, 2.0))
+    frames = []
+    for samples in (0, 4):
+        c = load_config(
+            overrides={"sim": {"optics": {"antialias_samples": samples, "pixel_noise_std": 0.0}}}
+        )
+        with CameraRenderer(sim.model, c) as rr:
+            frames.append(rr.render(sim.data, 0.0).image.astype(float))
+    d = np.abs(frames[0] - frames[1])
+    assert d.mean() < 0.5
+    assert (d > 3.0).mean() < 0.03
