@@ -41,6 +41,9 @@ class TrialOptions:
     camera: bool = True
     intervention_wrench: BodyWrench | None = None
     """Extra body wrench applied while docked (the manipulation task's reaction)."""
+    intervention_ramp_s: float = 5.0
+    """The intervention wrench builds up linearly over this time after DOCKED [s] (an arm
+    loads the vehicle progressively; a step would also be a shock no real task applies)."""
     start: NedPose | None = None
     """Start pose; None = seeded random start."""
     rough_panel: NedPose | None = None
@@ -207,7 +210,7 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
             np.random.default_rng(opts.seed + 1),
             phase=lambda: holder["runner"].mission.status.phase.value,
         )
-        intervention_on = [False]
+        docked_at: list[float | None] = [None]
 
         def truth() -> NedPose:
             return sim.true_state().pose
@@ -217,9 +220,18 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
             r.recorder.seated.append(bool(sim.contact_report().all_seated))
             if opts.intervention_wrench is not None:
                 docked = r.mission.status.phase is Phase.DOCKED
-                if docked != intervention_on[0]:
-                    sim.set_external_wrench(opts.intervention_wrench if docked else BodyWrench())
-                    intervention_on[0] = docked
+                if docked and docked_at[0] is None:
+                    docked_at[0] = _t
+                if not docked:
+                    if docked_at[0] is not None:
+                        sim.set_external_wrench(BodyWrench())
+                    docked_at[0] = None
+                    return
+                t0 = docked_at[0] if docked_at[0] is not None else _t
+                k = min(1.0, (_t - t0) / max(opts.intervention_ramp_s, 1e-9))
+                sim.set_external_wrench(
+                    BodyWrench.from_array(k * opts.intervention_wrench.as_array())
+                )
 
         runner = build_runner(
             cfg,

@@ -55,24 +55,27 @@ class AxisGains(StrictModel):
 
 def _pose_gains() -> AxisGains:
     # Tuned on the linearised plant (iauv_toolbox.control.tuning): outer-loop crossover
-    # ~1 rad/s with >= 70 deg phase margin, a decade below the inner loop's.
+    # ~1 rad/s with >= 70 deg phase margin, a decade below the inner loop's. Yaw kp 3.0 (was
+    # 1.5): docked, the heading hold must supply ~40 N m against a lateral intervention force
+    # acting 0.9 m behind the probes, and a stiffer hold keeps the probes seated.
     return AxisGains(
         surge=PidGains(kp=1.0),
         sway=PidGains(kp=1.0),
         heave=PidGains(kp=1.0),
-        yaw=PidGains(kp=1.5),
+        yaw=PidGains(kp=3.0),
     )
 
 
 def _velocity_gains() -> AxisGains:
     # Inner loop on G = 1 / ((m + m_a) s (0.2 s + 1)) at rest (the feed-forward carries the
     # damping): kp 500 N s/m -> crossover ~3 rad/s, 45 deg phase margin, 20 dB gain margin;
-    # a 20 N sway step gives ~3 cm peak error (linear model). Yaw: 200 N m s/rad, 84 deg, 16 dB.
+    # a 20 N sway step gives ~3 cm peak error (linear model). Yaw: 200 N m s/rad, 84 deg, 16 dB;
+    # its integral may use nearly all of the ~49 N m yaw authority (docked hold).
     return AxisGains(
         surge=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
         sway=PidGains(kp=500.0, ti_s=2.0, integral_limit=80.0),
         heave=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
-        yaw=PidGains(kp=200.0, ti_s=0.5, integral_limit=25.0),
+        yaw=PidGains(kp=200.0, ti_s=0.5, integral_limit=45.0),
     )
 
 

@@ -694,7 +694,7 @@ control:
       # Yaw (in the pose loop: wrapped heading error; in the velocity loop: yaw rate).
       yaw:
         # Proportional gain [loop output unit per error unit, see the module docstring].
-        kp: 1.5
+        kp: 3.0
         # Integral time [s]; 0 disables the integral term.
         ti_s: 0.0
         # Derivative time [s] (the derivative acts on the measurement, not the error).
@@ -755,7 +755,7 @@ control:
         # Derivative time [s] (the derivative acts on the measurement, not the error).
         td_s: 0.0
         # Bound on the magnitude of the integral term [loop output unit].
-        integral_limit: 25.0
+        integral_limit: 45.0
         # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
         tracking_time_s: null
     # Time constant of the first-order filter on a finite-differenced measurement rate [s]

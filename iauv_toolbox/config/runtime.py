@@ -60,6 +60,9 @@ class FalseDetectionConfig(StrictModel):
 class FaultsConfig(StrictModel):
     """Faults injected between the vehicle and the algorithms (seeded)."""
 
+    camera_extrinsics_error_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Miscalibrated camera mount: the algorithms believe the camera sits this far (body x, y,
+    z) from where it is [m]. Biases every detection, hence the pre-docking pose."""
     camera_blackout: CameraBlackoutConfig = CameraBlackoutConfig()
     dvl_dropout: DvlDropoutConfig = DvlDropoutConfig()
     false_detections: FalseDetectionConfig = FalseDetectionConfig()

@@ -122,6 +122,7 @@ class DockingMission:
         self._push_depth = 0.0
         self._push_yaw = 0.0
         self._window: deque[tuple[float, np.ndarray, float]] = deque()
+        self._seat_ref: np.ndarray | None = None
 
     # ------------------------------------------------------------------ set-up
     def reset(self, rough_panel: NedPose, start_s: float = 0.0) -> None:
@@ -183,7 +184,7 @@ class DockingMission:
         e = np.array([wp.north_m, wp.east_m, wp.down_m]) - state.pose.position
         return (
             bool(np.all(np.abs(e) <= pos_tol))
-            and abs(wrap_angle(wp.yaw_rad - state.pose.yaw_rad)) <= yaw_tol
+            and abs(float(wrap_angle(wp.yaw_rad - state.pose.yaw_rad))) <= yaw_tol
         )
 
     def _wp(self, p: np.ndarray, yaw: float) -> WaypointRequest:
@@ -207,6 +208,16 @@ class DockingMission:
             return vehicle_from_detection(inp.detection)
         if inp.state is not None and inp.panel is not None:
             return vehicle_in_panel_frame(inp.state, inp.panel.pose)
+        return None
+
+    def measured_relative_yaw(self, inp: MissionInputs) -> float | None:
+        """Vehicle yaw relative to the panel [rad]: camera when fresh, else EKF/AHRS."""
+        dd = self.m.dock_detection
+        if self._recent(inp.detection, inp.stamp_s, dd.max_measurement_age_s):
+            assert inp.detection is not None
+            return -float(inp.detection.rpy_body_rad[2])
+        if inp.state is not None and inp.panel is not None:
+            return float(wrap_angle(inp.state.pose.yaw_rad - inp.panel.pose.yaw_rad))
         return None
 
     # ------------------------------------------------------------------ the step
@@ -411,10 +422,13 @@ class DockingMission:
         seated distance of the layout, the mean offsets from the docking axis are small and the
         vehicle is at rest although it pushes. A probe jammed on a rim stops short of that range."""
         dd = self.m.dock_detection
-        stats = self._window_mean(self.measured_offset(inp), state, t, dd.settle_s)
+        off, rel = self.measured_offset(inp), self.measured_relative_yaw(inp)
+        sample = None if off is None or rel is None else np.append(off, rel)
+        stats = self._window_mean(sample, state, t, dd.settle_s)
         if stats is None:
             return False
         o, v = stats
+        self._seat_ref = o
         dist_ok = abs(-o[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
         lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
         return bool(dist_ok and lat_ok and v < dd.still_speed_m_s)
@@ -459,4 +473,10 @@ class DockingMission:
         if t - self._t_phase >= self.m.hold_s:
             self.finish(Outcome.DOCKED, t, f"held docked for {self.m.hold_s:.0f} s")
             return None
+        rel = self.measured_relative_yaw(inp)
+        if off is not None and rel is not None and self._seat_ref is not None:
+            # hold = now minus the measured deviation from the seated reference, so the
+            # controller's depth and yaw errors are exactly the (camera) measured deviations
+            self._push_depth = state.pose.down_m - float(off[2] - self._seat_ref[2])
+            self._push_yaw = float(wrap_angle(state.pose.yaw_rad - (rel - self._seat_ref[3])))
         return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)

@@ -20,11 +20,17 @@ import numpy as np
 from ..config import Config, config_from_dict
 
 #: The paper's results (§7): 11 of 12 docked, spread at the 0.7 m waypoint, mean docking time.
-PAPER = {
+PAPER_SIGMA: dict[str, float] = {
+    "north_m": 0.0207,
+    "east_m": 0.0376,
+    "down_m": 0.019,
+    "yaw_deg": 0.76,
+}
+PAPER: dict[str, Any] = {
     "trials": 12,
     "docked": 11,
     "success_rate": 11 / 12,
-    "sigma": {"north_m": 0.0207, "east_m": 0.0376, "down_m": 0.019, "yaw_deg": 0.76},
+    "sigma": PAPER_SIGMA,
     "mean_phase2_time_s": 115.0,
 }
 
@@ -112,7 +118,7 @@ def results_table(summary: dict[str, Any], controller: str) -> str:
     def cm(v: float | None) -> str:
         return "   -  " if v is None else f"{v * 100:6.2f}"
 
-    s, p = summary["sigma"], PAPER["sigma"]
+    s, p = summary["sigma"], PAPER_SIGMA
     yaw = "   -  " if s["yaw_deg"] is None else f"{s['yaw_deg']:6.2f}"
     t2 = summary["mean_phase2_time_s"]
     tt = summary["mean_time_to_dock_s"]
@@ -191,7 +197,7 @@ def run_campaign(
         (out / "campaign.json").write_text(json.dumps(result, indent=2, default=_json_default))
         from .plots import plot_campaign_errors
 
-        plot_campaign_errors(rows, out / "campaign_errors.png", PAPER["sigma"])
+        plot_campaign_errors(rows, out / "campaign_errors.png", PAPER_SIGMA)
     return result
 
 

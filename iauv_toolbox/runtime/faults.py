@@ -1,7 +1,8 @@
 """Fault injection between the vehicle and the algorithms, seeded and configurable.
 
 :class:`FaultyVehicle` wraps any :class:`~iauv_toolbox.interfaces.VehicleInterface` (it is one
-itself): camera blackouts (frames delivered black), DVL dropouts (readings withheld in bursts).
+itself): camera blackouts (frames delivered black), DVL dropouts (readings withheld in bursts), a
+miscalibrated camera mount (frames carry wrong extrinsics).
 :class:`FaultyDetector` mixes wrong panel detections into a detector's output. The algorithms
 cannot tell an injected fault from a real one.
 """
@@ -69,7 +70,10 @@ class FaultyVehicle:
             if self.rng.random() < d.burst_rate_hz * dt:
                 self._dvl_until = until_s + d.burst_duration_s
         self._last_t = until_s
+        cal = np.asarray(self.faults.camera_extrinsics_error_m, dtype=np.float64)
         for m in self.inner.advance(until_s):
+            if isinstance(m, CameraFrame) and np.any(cal != 0.0):
+                m = CameraFrame(m.stamp_s, m.image, m.K, m.R_body_camera, m.t_body_camera_m + cal)
             if isinstance(m, CameraFrame) and self._blackout(m.stamp_s):
                 self.blacked_out_frames += 1
                 m = CameraFrame(

@@ -42,6 +42,7 @@ def test_mujoco_step_matches_the_linear_model_within_5pct_of_the_step_rms(
     tuning_result: dict,
 ) -> None:
     """The linearised plant the gains were tuned on predicts the MuJoCo closed loop:
-    RMS difference over 12 s below 5 % of the step amplitude (surge 0.2 m, yaw 10 deg)."""
+    RMS difference over 12 s below 5 % of the step amplitude (surge 0.2 m, yaw 3 deg: steps
+    small enough that the rate limits do not saturate, where a linear model can hold)."""
     for axis, c in tuning_result["comparison"].items():
         assert c["rms_difference"] <= 0.05 * c["amplitude"], axis
