@@ -1,0 +1,106 @@
+"""Campaigns and the main job in the simulator: a short §7 campaign, the Ray engine, `iauv dock`."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from iauv_toolbox.config import load_config
+from iauv_toolbox.runtime.campaign import run_campaign
+
+HOLD = {"mission": {"hold_s": 3.0}}
+
+
+def test_short_campaign_every_trial_docks(tmp_path: Path) -> None:
+    """Three random starts, two with the perturbation thruster: all dock (ground truth seated),
+    none falsely, no collision; campaign.json and the error plot are written."""
+    cfg = load_config(overrides=HOLD)
+    res = run_campaign(
+        cfg,
+        trials=3,
+        seed=100,
+        perturbed_fraction=0.67,
+        workers=2,
+        out_dir=tmp_path,
+        progress=False,
+    )
+    assert res["trials"] == 3 and res["perturbed_trials"] == 2
+    assert res["docked"] == 3, res["outcomes"]
+    assert res["false_docked"] == 0 and res["collisions"] == 0
+    data = json.loads((tmp_path / "campaign.json").read_text())
+    assert len(data["rows"]) == 3 and data["success_rate"] == 1.0
+    assert set(data["sigma"]) == {"north_m", "east_m", "down_m", "yaw_deg"}
+    assert (tmp_path / "campaign_errors.png").stat().st_size > 10_000
+
+
+def test_ray_engine_runs_the_trials_as_ray_tasks(tmp_path: Path) -> None:
+    """`--engine ray` against a local Ray instance the campaign starts (and shuts down)."""
+    import ray
+
+    cfg = load_config(overrides=HOLD)
+    res = run_campaign(
+        cfg,
+        trials=2,
+        seed=200,
+        perturbed_fraction=0.5,
+        workers=2,
+        engine="ray",
+        out_dir=tmp_path,
+        progress=False,
+    )
+    assert not ray.is_initialized()
+    assert res["engine"] == "ray" and res["trials"] == 2
+    assert sorted(r["seed"] for r in res["rows"]) == [200, 201]
+    assert res["docked"] == 2, res["outcomes"]
+
+
+def test_iauv_dock_writes_report_plot_and_keypoint_frame(tmp_path: Path) -> None:
+    """The README's main job as a user runs it, through the console entry point."""
+    out = tmp_path / "dock"
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "iauv_toolbox.cli",
+            "dock",
+            "--seed",
+            "3",
+            "--hold-s",
+            "2",
+            "--perturbation",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "outcome              DOCKED" in proc.stdout
+    rep = json.loads((out / "report.json").read_text())
+    for key in (
+        "outcome",
+        "docked",
+        "time_to_dock_s",
+        "phase2_time_s",
+        "prewaypoint_error",
+        "prewaypoint_error_estimated",
+        "localization_rmse_m",
+        "controller",
+        "mpc_fallback_fraction",
+        "seed",
+        "perturbation",
+        "recoveries",
+        "collisions",
+    ):
+        assert key in rep, key
+    assert rep["seed"] == 3 and rep["perturbation"] is True and rep["docked"] is True
+    assert set(rep["prewaypoint_error"]) == {"north_m", "east_m", "down_m", "yaw_rad"}
+    assert abs(rep["prewaypoint_error"]["east_m"]) < 0.05
+    assert (out / "trajectory.png").stat().st_size > 20_000
+    assert (out / "camera_keypoints.png").stat().st_size > 20_000
