@@ -928,8 +928,10 @@ mission:
     # Rough panel heading error, drawn uniformly in +-this [deg].
     yaw_error_deg: 30.0
   search:
-    # Distance of the search viewpoints from the rough target position [m].
-    standoff_m: 3.5
+    # Distances of the search viewpoints from the rough target position, far to near: each
+    # bearing is tried at every distance before the next bearing (turbid water hides the panel
+    # from afar) [m].
+    standoffs_m: [3.5, 2.5]
     # Viewpoints: angles around the rough position, relative to its docking direction [deg].
     bearing_offsets_deg: [0.0, 25.0, -25.0, 50.0, -50.0]
     # At each viewpoint, also look this far left and right of the rough position [deg].
@@ -937,7 +939,7 @@ mission:
     # Time spent at each look direction once reached [s].
     dwell_s: 3.0
     # Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-].
-    max_waypoints: 5
+    max_waypoints: 10
   tolerances:
     # Position tolerance at the 2 m approach / recovery waypoint [m].
     approach_position_m: 0.15

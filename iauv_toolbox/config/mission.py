@@ -37,15 +37,17 @@ class RoughFixConfig(StrictModel):
 class SearchConfig(StrictModel):
     """Phase 1 waypoints around the rough panel position, until the detector maps the panel."""
 
-    standoff_m: float = Field(3.5, gt=0)
-    """Distance of the search viewpoints from the rough target position [m]."""
+    standoffs_m: tuple[float, ...] = Field((3.5, 2.5), min_length=1)
+    """Distances of the search viewpoints from the rough target position, far to near: each
+    bearing is tried at every distance before the next bearing (turbid water hides the panel
+    from afar) [m]."""
     bearing_offsets_deg: tuple[float, ...] = (0.0, 25.0, -25.0, 50.0, -50.0)
     """Viewpoints: angles around the rough position, relative to its docking direction [deg]."""
     yaw_sweep_deg: float = Field(20.0, ge=0, le=90)
     """At each viewpoint, also look this far left and right of the rough position [deg]."""
     dwell_s: float = Field(3.0, ge=0)
     """Time spent at each look direction once reached [s]."""
-    max_waypoints: int = Field(5, ge=1)
+    max_waypoints: int = Field(10, ge=1)
     """Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-]."""
 
 

@@ -138,19 +138,16 @@ class DockingMission:
         self._enter(Phase.INIT, start_s, "mission start")
 
     def _make_viewpoints(self, rough: NedPose) -> list[tuple[np.ndarray, float]]:
+        """Search viewpoints: per bearing offset, each standoff far to near, facing the rough fix;
+        the list repeats if ``max_waypoints`` asks for more."""
         s = self.m.search
-        out = []
-        for off in s.bearing_offsets_deg[: s.max_waypoints]:
+        ring = []
+        for off in s.bearing_offsets_deg:
             heading = rough.yaw_rad + math.radians(off)
-            p = rough.position - s.standoff_m * np.array(
-                [math.cos(heading), math.sin(heading), 0.0]
-            )
-            out.append((p, heading))
-        while len(out) < s.max_waypoints:  # cycle through the offsets again at a closer range
-            p0, h = out[len(out) % len(s.bearing_offsets_deg)]
-            p = rough.position + 0.7 * (p0 - rough.position)
-            out.append((p, h))
-        return out
+            for d in s.standoffs_m:
+                p = rough.position - d * np.array([math.cos(heading), math.sin(heading), 0.0])
+                ring.append((p, heading))
+        return [ring[i % len(ring)] for i in range(s.max_waypoints)]
 
     # ------------------------------------------------------------------ helpers
     def _enter(self, phase: Phase, t: float, reason: str) -> None:

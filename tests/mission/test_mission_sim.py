@@ -64,6 +64,18 @@ def test_no_panel_in_sight_aborts_with_no_panel() -> None:
     assert not r["docked"]
 
 
+def test_turbid_water_hides_the_panel_until_close_and_the_search_comes_closer() -> None:
+    """Turbidity 8: the ORB detector finds the target from 2.5 m but not from 3.5 m (the first,
+    far viewpoint); the search moves to the near viewpoint, maps the panel and docks."""
+    cfg = cfg_with(sim={"optics": {"turbidity": 8.0}})
+    p = cfg.panel.pose
+    rough = NedPose(p.north_m, p.east_m + 0.4, p.down_m, 0.0, 0.0, math.radians(p.yaw_deg))
+    start = NedPose(p.north_m - 6.0, p.east_m + 1.0, p.down_m, 0.0, 0.0, 0.0)
+    r = run_trial(cfg, TrialOptions(seed=6, start=start, rough_panel=rough))
+    assert r["search_waypoints"] >= 2  # nothing from the far viewpoint
+    assert r["outcome"] == "DOCKED" and r["docked"] and not r["false_docked"]
+
+
 def test_camera_blackout_during_homing_recovers_then_docks() -> None:
     cfg = cfg_with(
         runtime={
