@@ -32,18 +32,6 @@ CLEAR = {"sim": {"optics": {"model": "clear", "pixel_noise_std": 0.0}}}
 
 
 @pytest.fixture(scope="module")
-def cfg() -> Config:
-    return Config()
-
-
-@pytest.fixture(scope="module")
-def sim(cfg: Config) -> Iterator[Simulator]:
-    s = Simulator(cfg, seed=0, camera=False)
-    yield s
-    s.close()
-
-
-@pytest.fixture(scope="module")
 def renderer(sim: Simulator) -> Iterator[CameraRenderer]:
     """One renderer for the module (an OpenGL context costs ~0.3-1 s to make)."""
     with CameraRenderer(sim.model, sim.cfg) as rr:

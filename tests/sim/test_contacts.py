@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator
 
 import mujoco
 import numpy as np
@@ -14,18 +13,6 @@ from iauv_toolbox.geometry.layout import docked_distance_m, panel_frame, pose_in
 from iauv_toolbox.types import BodyWrench, NedPose
 from sim import Simulator
 from sim.contacts import ContactMonitor
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return Config()
-
-
-@pytest.fixture(scope="module")
-def sim(cfg: Config) -> Iterator[Simulator]:
-    s = Simulator(cfg, seed=0, camera=False)
-    yield s
-    s.close()
 
 
 def _pose_at(cfg: Config, distance_m: float, dy_m: float = 0.0, dz_m: float = 0.0) -> NedPose:

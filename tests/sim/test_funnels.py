@@ -10,7 +10,6 @@ and the CG below the CB keep depth, roll and pitch.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 
 import numpy as np
 import pytest
@@ -23,18 +22,6 @@ from sim import Simulator
 
 PUSH_N = 40.0
 SETTLE_S = 6.0  # seating took < 3.5 s in every case measured
-
-
-@pytest.fixture(scope="module")
-def cfg() -> Config:
-    return Config()
-
-
-@pytest.fixture(scope="module")
-def sim(cfg: Config) -> Iterator[Simulator]:
-    s = Simulator(cfg, seed=0, camera=False)
-    yield s
-    s.close()
 
 
 def tip_offset_pose(cfg: Config, offset_yz_m: tuple[float, float], yaw_error_deg: float) -> NedPose:
