@@ -30,7 +30,12 @@ from numpy.typing import NDArray
 from ..config.control import AxisGains, PidLoopConfig
 from ..config.root import Config
 from ..geometry.rotations import rpy_to_matrix, wrap_angle
-from ..interfaces.controller import ForceRequest, Request, VelocityRequest, WaypointRequest
+from ..interfaces.controller import (
+    Request,
+    VelocityRequest,
+    WaypointRequest,
+    invalid_input,
+)
 from ..types import BodyWrench, VehicleState
 from .allocation import Allocator
 from .feedforward import AXES_6DOF, FeedForward
@@ -196,18 +201,10 @@ class PidCascadeController:
 
     # ------------------------------------------------------------------ helpers
     def _check(self, state: VehicleState, request: Request) -> None:
-        p, t = state.pose, state.twist
-        vals = [state.stamp_s, *p.position, *p.rpy, *t.as_array()]
-        if not np.all(np.isfinite(vals)):
+        err = invalid_input(state, request)
+        if err is not None:
             self.rejected_inputs += 1
-            raise ValueError(f"controller: state must be finite, is {state}")
-        if not isinstance(request, WaypointRequest | VelocityRequest | ForceRequest):
-            self.rejected_inputs += 1
-            raise TypeError(f"controller: unknown request type {type(request).__name__}")
-        rvals = [v for v in vars(request).values() if v is not None]
-        if not np.all(np.isfinite(np.asarray(rvals, dtype=np.float64))):
-            self.rejected_inputs += 1
-            raise ValueError(f"controller: request must be finite, is {request}")
+            raise err
 
     def _pose_loop(
         self, state: VehicleState, target: WaypointRequest, active: BoolArray

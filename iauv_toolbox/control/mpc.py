@@ -47,7 +47,13 @@ from numpy.typing import NDArray
 from ..config.mpc import MpcConfig
 from ..config.root import Config
 from ..geometry.rotations import wrap_angle
-from ..interfaces.controller import ForceRequest, Request, VelocityRequest, WaypointRequest
+from ..interfaces.controller import (
+    ForceRequest,
+    Request,
+    VelocityRequest,
+    WaypointRequest,
+    invalid_input,
+)
 from ..types import BodyWrench, VehicleState
 from .allocation import WRENCH_AXES, Allocator
 from .feedforward import AXES_6DOF
@@ -645,18 +651,11 @@ class MpcController:
         }
 
     def _check(self, state: VehicleState, request: Request) -> FloatArray:
-        x = state_vector(state)
-        if not (np.all(np.isfinite(x)) and math.isfinite(state.stamp_s)):
+        err = invalid_input(state, request)
+        if err is not None:
             self.rejected_inputs += 1
-            raise ValueError(f"controller: state must be finite, is {state}")
-        if not isinstance(request, WaypointRequest | VelocityRequest | ForceRequest):
-            self.rejected_inputs += 1
-            raise TypeError(f"controller: unknown request type {type(request).__name__}")
-        vals = [v for v in vars(request).values() if v is not None]
-        if not np.all(np.isfinite(np.asarray(vals, dtype=np.float64))):
-            self.rejected_inputs += 1
-            raise ValueError(f"controller: request must be finite, is {request}")
-        return x
+            raise err
+        return state_vector(state)
 
     def _observe(self, x: FloatArray, stamp: float) -> None:
         """Advance the thruster-lag estimate and the disturbance observer to ``stamp``."""

@@ -8,6 +8,7 @@ with depth and yaw held (the final push of §6).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -51,6 +52,21 @@ class ForceRequest:
 
 
 Request = WaypointRequest | VelocityRequest | ForceRequest
+
+
+def invalid_input(state: VehicleState, request: object) -> ValueError | TypeError | None:
+    """The error a controller raises for this input (non-finite state or request, unknown
+    request type), or None when the input is usable. Shared by every back end."""
+    p, t = state.pose, state.twist
+    vals = [state.stamp_s, *p.position, *p.rpy, *t.as_array()]
+    if not all(math.isfinite(float(v)) for v in vals):
+        return ValueError(f"controller: state must be finite, is {state}")
+    if not isinstance(request, WaypointRequest | VelocityRequest | ForceRequest):
+        return TypeError(f"controller: unknown request type {type(request).__name__}")
+    rvals = [v for v in vars(request).values() if v is not None]
+    if not all(math.isfinite(float(v)) for v in rvals):
+        return ValueError(f"controller: request must be finite, is {request}")
+    return None
 
 
 @runtime_checkable
