@@ -12,8 +12,8 @@ Prints one JSON object:
   error [deg] of the panel pose in the body frame at 2 m, relative yaw -30..30 deg
   (``*_max`` the worst of them);
 * ``aruco_*``: the same poses with the target texture swapped for an ArUco marker
-  (DICT_4X4_50, id 0) as large as fits the 0.40 x 0.30 m target with a white quiet zone
-  (0.27 m), detected with ``cv2.aruco.ArucoDetector`` and its corners solved with IPPE + LM;
+  (DICT_4X4_50, id 0) as large as fits the target with a white quiet zone (0.675 of its
+  width: 0.216 m on the default 0.32 x 0.24 m target), detected with ``cv2.aruco.ArucoDetector`` and its corners solved with IPPE + LM;
 * ``*_by_range``: mean position error per distance for both.
 
 Run: ``python benchmarks/detector.py`` (``--repeat N``, ``--quick``).
@@ -47,7 +47,7 @@ from iauv_toolbox.perception import PanelDetector  # noqa: E402
 from iauv_toolbox.perception import pose as pz  # noqa: E402
 from iauv_toolbox.types import NedPose  # noqa: E402
 
-#: ArUco marker as drawn in the 800 x 600 texture [px]; 540 px of 800 = 0.27 m of 0.40 m
+#: ArUco marker as drawn in the 800 x 600 texture [px]; 540 px of 800 = 0.675 of the target width
 TEXTURE_PX = (800, 600)
 MARKER_PX = 540
 

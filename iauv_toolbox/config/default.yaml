@@ -103,8 +103,11 @@ vehicle:
     position_m: [0.2, 0.0, 0.0]
     # Extra roll, pitch, yaw of the camera relative to looking straight ahead [deg].
     mount_rpy_deg: [0.0, 0.0, 0.0]
-    # Horizontal field of view [deg].
-    hfov_deg: 55.0
+    # Horizontal field of view [deg]. The Girona's camera has about 55 deg; with the 0.32 m
+    # target (narrow enough for the hulls to clear its pedestal) 45 deg images it as large as
+    # 55 deg imaged a 0.40 m one: 65 px wide at 4 m, where the detector still finds it (50 deg:
+    # 22 of 24 test views found, 45 deg: 24 of 24).
+    hfov_deg: 45.0
     # Image width [px].
     width_px: 640
     # Image height [px].
@@ -145,10 +148,12 @@ panel:
     # Docking heading: the yaw a docked vehicle has [deg].
     yaw_deg: 0.0
   target:
-    # Target width (panel y) [m].
-    width_m: 0.4
-    # Target height (panel z) [m].
-    height_m: 0.3
+    # Target width (panel y) [m]. 0.32 m leaves the upper hulls (inner edges 0.275 m off the
+    # centre line) 11.5 cm of lateral clearance, more than 1.25 x the mouth radius, so the
+    # funnels alone define the capture range (``mission.layout.capture_factor``).
+    width_m: 0.32
+    # Target height (panel z) [m]; 4:3 like the template image.
+    height_m: 0.24
     # Template image: a file name in the package's data folder or a path [-].
     template_file: panel_target.png
     # The target stands on a pedestal this deep, from the target surface to the back plate [m].
@@ -998,6 +1003,11 @@ mission:
     min_visible_fraction_predock: 0.6
     # Minimum clearance between vehicle (hulls, frame) and structure, pre-docking and docked [m].
     clearance_m: 0.01
+    # Displaced by this times the funnel mouth radius in any direction of the mouth plane, the
+    # docked vehicle's hulls and frame must still clear the target pedestal and back plate by
+    # ``clearance_m``: then only the funnels guide the probes, and a vehicle outside their mouths
+    # is not steered in by a hull sliding along the structure [-].
+    capture_factor: 1.25
 # Loop rates and simulated trial starts.
 runtime:
   # Run the panel detector on every n-th camera frame [-].

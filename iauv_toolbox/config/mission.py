@@ -18,6 +18,11 @@ class LayoutCheckConfig(StrictModel):
     """Fraction of the target the camera must see at the pre-docking point [-]."""
     clearance_m: float = Field(0.01, ge=0)
     """Minimum clearance between vehicle (hulls, frame) and structure, pre-docking and docked [m]."""
+    capture_factor: float = Field(1.25, ge=1.0)
+    """Displaced by this times the funnel mouth radius in any direction of the mouth plane, the
+    docked vehicle's hulls and frame must still clear the target pedestal and back plate by
+    ``clearance_m``: then only the funnels guide the probes, and a vehicle outside their mouths
+    is not steered in by a hull sliding along the structure [-]."""
 
 
 class RoughFixConfig(StrictModel):

@@ -67,6 +67,7 @@ class Config(StrictModel):
                 max_mouth_gap_m=lim.max_mouth_gap_m,
                 min_visible_fraction_predock=lim.min_visible_fraction_predock,
                 clearance_m=lim.clearance_m,
+                capture_factor=lim.capture_factor,
             ),
         )
         if problems:

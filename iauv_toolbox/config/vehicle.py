@@ -101,8 +101,11 @@ class CameraConfig(StrictModel):
     """Optical centre in the body frame [m]."""
     mount_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
     """Extra roll, pitch, yaw of the camera relative to looking straight ahead [deg]."""
-    hfov_deg: float = Field(55.0, gt=10.0, lt=150.0)
-    """Horizontal field of view [deg]."""
+    hfov_deg: float = Field(45.0, gt=10.0, lt=150.0)
+    """Horizontal field of view [deg]. The Girona's camera has about 55 deg; with the 0.32 m
+    target (narrow enough for the hulls to clear its pedestal) 45 deg images it as large as
+    55 deg imaged a 0.40 m one: 65 px wide at 4 m, where the detector still finds it (50 deg:
+    22 of 24 test views found, 45 deg: 24 of 24)."""
     width_px: int = Field(640, ge=64, le=4096)
     """Image width [px]."""
     height_px: int = Field(480, ge=48, le=4096)

@@ -99,10 +99,12 @@ class FunnelGeometryConfig(StrictModel):
 class TargetConfig(StrictModel):
     """The texture-rich flat target between the funnels (paper §3, §4.1)."""
 
-    width_m: float = Field(0.40, gt=0)
-    """Target width (panel y) [m]."""
-    height_m: float = Field(0.30, gt=0)
-    """Target height (panel z) [m]."""
+    width_m: float = Field(0.32, gt=0)
+    """Target width (panel y) [m]. 0.32 m leaves the upper hulls (inner edges 0.275 m off the
+    centre line) 11.5 cm of lateral clearance, more than 1.25 x the mouth radius, so the
+    funnels alone define the capture range (``mission.layout.capture_factor``)."""
+    height_m: float = Field(0.24, gt=0)
+    """Target height (panel z) [m]; 4:3 like the template image."""
     template_file: str = "panel_target.png"
     """Template image: a file name in the package's data folder or a path [-]."""
     pedestal_depth_m: float = Field(0.40, gt=0)

@@ -8,7 +8,9 @@ panel-frame position ``(-d, 0, 0)`` with zero relative rotation.
 the paper's procedure cannot work: at the 2.0 m approach point the camera must see the whole
 target; at the 0.7 m pre-docking point the probe tips must be just short of the funnel mouths,
 nothing else of the vehicle may touch the structure, and the camera must still see enough of
-the target to detect it; seated, only the probes touch the funnels.
+the target to detect it; seated, only the probes touch the funnels; and displaced by up to
+``capture_factor`` times the mouth radius the hulls still clear the structure, so that only the
+funnels decide whether the probes are captured.
 """
 
 from __future__ import annotations
@@ -35,8 +37,8 @@ class Box:
     lo: FloatArray
     hi: FloatArray
 
-    def shifted(self, dx: float) -> Box:
-        d = np.array([dx, 0.0, 0.0])
+    def shifted(self, dx: float, dy: float = 0.0, dz: float = 0.0) -> Box:
+        d = np.array([dx, dy, dz])
         return Box(self.name, self.lo + d, self.hi + d)
 
     def overlaps(self, other: Box, margin_m: float) -> bool:
@@ -167,6 +169,7 @@ class LayoutLimits:
     max_mouth_gap_m: float
     min_visible_fraction_predock: float
     clearance_m: float
+    capture_factor: float = 1.25
     probe_alignment_tol_m: float = 1e-3
 
 
@@ -224,4 +227,32 @@ def check_layout(vehicle: VehicleConfig, panel: PanelConfig, limits: LayoutLimit
             for sb in solid:
                 if pb.overlaps(sb, limits.clearance_m):
                     problems.append(f"{label} ({d:.2f} m): {pb.name} touches {sb.name}")
+    problems.extend(_capture_envelope_problems(vehicle, panel, limits, solid, d_dock))
     return problems
+
+
+def _capture_envelope_problems(
+    vehicle: VehicleConfig, panel: PanelConfig, limits: LayoutLimits, solid: list[Box], d: float
+) -> list[str]:
+    """Hull/frame boxes against the solid structure at the docked distance, the vehicle moved
+    ``capture_factor`` x mouth radius in eight directions of the mouth plane (panel y, z).
+
+    A hull that reaches the pedestal before the probes reach the mouths would slide along it
+    and steer the probes in from outside the funnels' capture range (or jam on it).
+    """
+    r = limits.capture_factor * panel.funnel_geometry.mouth_radius_m
+    hits: dict[tuple[str, str], list[str]] = {}
+    for k in range(8):
+        a = k * math.pi / 4
+        dy, dz = r * math.cos(a), r * math.sin(a)
+        for vb in vehicle_boxes(vehicle):
+            moved = vb.shifted(-d, dy, dz)
+            for sb in solid:
+                if moved.overlaps(sb, limits.clearance_m):
+                    hits.setdefault((vb.name, sb.name), []).append(f"{math.degrees(a):.0f}")
+    return [
+        f"displaced {r * 100:.1f} cm ({limits.capture_factor} x mouth radius; towards "
+        f"{', '.join(dirs)} deg from panel +y to +z) the docked vehicle's {v} touches {s}: "
+        "the structure, not the funnels, would decide the capture"
+        for (v, s), dirs in hits.items()
+    ]

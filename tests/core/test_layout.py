@@ -41,8 +41,9 @@ def test_pose_in_front_follows_panel_heading() -> None:
 
 
 def test_narrow_lens_that_misses_target_at_two_metres_is_rejected() -> None:
+    """11 deg x 4 deg (a 640 x 240 px sensor) sees 0.35 x 0.13 m at 1.8 m: not the 0.24 m height."""
     with pytest.raises(ConfigError, match="approach point the camera sees only"):
-        load_config(overrides={"vehicle": {"camera": {"hfov_deg": 11.0}}})
+        load_config(overrides={"vehicle": {"camera": {"hfov_deg": 11.0, "height_px": 240}}})
 
 
 def test_probes_touching_funnels_at_predock_are_rejected() -> None:
@@ -65,3 +66,19 @@ def test_hull_hitting_pedestal_is_rejected() -> None:
 def test_camera_too_close_to_see_target_at_predock_is_rejected() -> None:
     with pytest.raises(ConfigError, match="pre-docking point the camera sees"):
         load_config(overrides={"vehicle": {"camera": {"position_m": [0.6, 0.0, 0.0]}}})
+
+
+def test_target_wide_enough_for_a_hull_to_steer_the_capture_is_rejected() -> None:
+    """The earlier 0.40 x 0.30 m target left the upper hulls 7.5 cm of lateral clearance: a
+    vehicle 1.25 x the mouth radius off sideways would have hit the pedestal with a hull and
+    slid in along it, so the structure, not the funnels, decided the capture."""
+    with pytest.raises(ConfigError, match="port touches pedestal"):
+        load_config(overrides={"panel": {"target": {"width_m": 0.40, "height_m": 0.30}}})
+
+
+def test_capture_envelope_is_checked_in_every_direction() -> None:
+    """A narrower, taller target (0.28 x 0.30 m) clears the upper hulls sideways, but its lower
+    edge is 0.15 m below the centre line: moved up by 1.25 x the mouth radius (10 cm), the
+    bottom hull (its top 0.245 m below the centre line) reaches it."""
+    with pytest.raises(ConfigError, match="bottom touches pedestal"):
+        load_config(overrides={"panel": {"target": {"width_m": 0.28, "height_m": 0.30}}})

@@ -139,14 +139,21 @@ def test_template_without_width_is_an_error(files) -> None:
 
 
 def test_defaults_come_from_the_configuration_file(files, tmp_path: Path) -> None:
-    """With --config naming the unseen template, its width and the camera hfov, the photo is
-    found without --template/--hfov-deg (exit 0)."""
+    """With --config naming the unseen template, a width and the camera hfov, the photo is
+    found without --template/--hfov-deg (exit 0) and the pose uses the configured width.
+    (The width is 0.30 m, not the photo's 0.50 m: the load-time layout check rejects a
+    target too wide for the hulls to clear its pedestal.)"""
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text(
         "panel:\n  target:\n"
-        f"    template_file: {files['template']}\n    width_m: 0.5\n    height_m: 0.35\n"
+        f"    template_file: {files['template']}\n    width_m: 0.3\n    height_m: 0.21\n"
         f"vehicle:\n  camera:\n    hfov_deg: {HFOV_DEG}\n"
     )
     r = iauv(files["photo"], "--config", cfg, "--json")
     assert r.returncode == 0, r.stderr + r.stdout
-    assert json.loads(r.stdout)["detected"] is True
+    out = json.loads(r.stdout)
+    assert out["detected"] is True
+    # the configured 0.30 m width (the photo shows a 0.50 m target) scales the pose by 0.6
+    p = out["pose"]
+    pos = np.array([p["x_m"], p["y_m"], p["z_m"]])
+    assert np.linalg.norm(pos - 0.6 * files["t"]) <= 0.01, (pos, files["t"])

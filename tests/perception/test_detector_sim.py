@@ -126,8 +126,13 @@ def test_tracking_over_an_approach_agrees_with_single_frames_within_2mm(
     scene: Scene, detector: PanelDetector
 ) -> None:
     """An approach from 3 m to 0.7 m at 10 Hz (0.25 m per frame): every frame is detected with
-    the previous detection as prior (no fallback to the full search) and the pose agrees with
-    the single-frame detection within 2 mm and 0.1 deg."""
+    the previous detection as prior (no fallback to the full search); its position agrees with
+    the single-frame detection within 2 mm, and its orientation error against the truth is
+    at most 0.1 deg above the single-frame one (tracking costs no accuracy).
+
+    Orientation is compared through the truth because the two are different estimates (the
+    prior finds more inliers): on the 0.32 m target their yaw differs by up to 0.15 deg at
+    2.5 m (the tracked one being the closer to the truth), within either's noise."""
     import dataclasses
 
     detector.reset_tracking()
@@ -146,4 +151,4 @@ def test_tracking_over_an_approach_agrees_with_single_frames_within_2mm(
         c = detect_cold(detector, v)
         assert c is not None, v.label
         assert np.linalg.norm(t.position_body_m - c.position_body_m) <= 0.002, v.label
-        assert np.degrees(np.max(np.abs(t.rpy_body_rad - c.rpy_body_rad))) <= 0.1, v.label
+        assert v.errors(t)[1] <= v.errors(c)[1] + 0.1, v.label

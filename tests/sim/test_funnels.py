@@ -59,16 +59,39 @@ def test_probes_seat_from_0p8_mouth_radius_offset_and_1deg_yaw(
     assert not rep.hull_collision and rep.collision_events == 0
 
 
-def test_probes_do_not_seat_from_1p2_mouth_radius_offset(sim: Simulator, cfg: Config) -> None:
-    """1.2 x mouth radius (downwards: the only direction in which the hulls clear the
-    pedestal at that offset): the rims deflect the tips outward, no probe seats
-    (every tip stays > 5 cm off its funnel axis)."""
-    r = 1.2 * cfg.panel.funnel_geometry.mouth_radius_m
-    push(sim, tip_offset_pose(cfg, (0.0, r), 1.0))
-    rep = sim.contact_report()
-    assert not any(p.seated for p in rep.probes)
+@pytest.mark.parametrize(
+    "direction",
+    [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)],
+    ids=["stbd", "port", "down", "up"],
+)
+def test_probes_do_not_seat_from_1p2_mouth_radius_offset(
+    sim: Simulator, cfg: Config, direction: tuple[float, float]
+) -> None:
+    """1.2 x mouth radius in each direction: the probes reach the funnel rims before any hull
+    reaches the structure (the layout check's capture envelope), so only the funnels decide.
+    The rims deflect the tips outward: no tip ever comes within the mouth radius of its funnel
+    axis, none seats, and every tip ends > 5 cm off its axis (one may rest on a funnel's
+    outer wall). Deflected outward, a hull may
+    afterwards be pressed against the pedestal's side: a reported collision, not a capture."""
+    g = cfg.panel.funnel_geometry
+    r = 1.2 * g.mouth_radius_m
+    sim.reset(tip_offset_pose(cfg, (r * direction[0], r * direction[1]), 1.0))
+    sim.set_external_wrench(BodyWrench(x_n=PUSH_N))
+    first_rim_s = math.inf
+    closest_m = math.inf
+    t = 0.0
+    while t < SETTLE_S - 1e-9:
+        t += 0.01
+        sim.advance(t)
+        rep = sim.contact_report()
+        closest_m = min(closest_m, *(p.radial_offset_m for p in rep.probes))
+        assert not any(p.seated for p in rep.probes), f"a probe seated at t={t:.2f} s"
+        if rep.probes_in_funnel_contact and math.isinf(first_rim_s):
+            first_rim_s = t
+    first_hull_s = min((e.stamp_s for e in rep.events if e.kind == "collision"), default=math.inf)
+    assert first_rim_s < first_hull_s, (first_rim_s, first_hull_s)
+    assert closest_m > g.mouth_radius_m, closest_m
     assert all(p.radial_offset_m > 0.05 for p in rep.probes)
-    assert rep.probes_in_funnel_contact == 0
 
 
 def test_seated_vehicle_sits_at_docked_distance_within_5mm_and_panel_yaw_within_0p2deg(
