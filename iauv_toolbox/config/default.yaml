@@ -889,11 +889,27 @@ control:
     # The last predicted state's pose and velocity weights are this times the stage ones [-].
     terminal_weight_factor: 5.0
     # Bound the predicted body velocity by ``vehicle.velocity_limits`` (relaxed to the current
-    # speed when the vehicle is already faster, so the problem stays feasible).
+    # speed when the vehicle is already faster, so the problem stays feasible). Not surge / sway
+    # under a force request: the fixed X / Y force leaves them no freedom, and an active bound
+    # on them made the QP singular (a waypoint-to-force switch from rest failed every time).
     use_velocity_limits: true
     # NLP solver: CasADi ``sqpmethod`` with the ``qrqp`` QP solver, or IPOPT (both use the
-    # Gauss-Newton Hessian of the least-squares cost).
+    # Hessian chosen by ``hessian``).
     solver: sqp_qrqp
+    # Hessian of the Lagrangian given to the solver [-]: ``"gauss_newton"`` is ``2 J_r^T J_r``
+    # of the least-squares cost (PSD); ``"gauss_newton_dynamics"`` adds the exact curvature of
+    # the dynamics constraints weighted by their multipliers; ``"exact"`` also the curvature of
+    # the cost residuals. Default ``gauss_newton_dynamics``: plain Gauss-Newton drops the
+    # dynamics' curvature, which matters when its multipliers are large (a waypoint asking for a
+    # large turn with the yaw rate at its limit, e.g. search / align just after a request
+    # change, yaw error 1.2-1.5 rad); SQP then converges only linearly (the dual infeasibility
+    # falls by a factor 0.6-0.7 per iteration, 30-50 iterations to ``tolerance``) and hit the
+    # ``max_iterations`` cap on up to 1.9 % of a mission's steps (60-trial MPC campaign, seeds
+    # 1025, 1029). With the dynamics' curvature those solves converge in 4-13 iterations. The
+    # full ``exact`` Hessian converges faster near the solution but is indefinite far from it
+    # (a cold 3 m + 90 deg step fails with a zero search direction), while the cost's
+    # Gauss-Newton part keeps this one well conditioned.
+    hessian: gauss_newton_dynamics
     # Iteration cap of the NLP solver [-]; bounds the effort per step deterministically.
     # 0 forces every solve to fail (fault injection: the PID fallback runs).
     max_iterations: 25

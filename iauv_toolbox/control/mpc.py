@@ -19,11 +19,18 @@ uses), ``e_pose`` is the pose error in the yaw frame as eq. (17), ``c_N`` the te
 from the prediction residual (:func:`disturbance_update`). Thruster forces are the decision
 variables, so each thruster's limit is a bound; rows of the allocation matrix that the shared
 allocator solves for but the model does not control (pitch M) are constrained to zero, so
-the allocator reproduces the planned forces exactly.
+the allocator reproduces the planned forces exactly. Under a force request the surge / sway
+velocity bounds are dropped: the fixed X / Y force determines those velocities.
 
-The cost is a sum of squares, so the solver gets the Gauss-Newton Hessian ``2 J_r^T J_r``
-(positive semi-definite, no constraint curvature): CasADi's ``sqpmethod`` with the ``qrqp``
-QP solver converges in a few iterations from the shifted previous plan.
+The solver gets the Gauss-Newton Hessian ``2 J_r^T J_r`` of the least-squares cost plus the
+exact curvature of the dynamics constraints, ``sum_i lambda_i nabla^2 g_i``
+(``MpcConfig.hessian``): CasADi's ``sqpmethod`` with the ``qrqp`` QP solver then converges in
+a few iterations from the shifted previous plan. Plain Gauss-Newton (no constraint curvature)
+converges only linearly once the multipliers of the dynamics are large (a large yaw error with
+the yaw rate at its limit).
+The plan is shifted as the warm start only while the request kind stays the same; after a
+change (e.g. waypoint to force) the constraint set and the weights differ, so the solve starts
+cold (the model rolled out under the last forces, no multipliers).
 
 Every call checks the solver's ``stats()['success']`` and the output (finite, within the
 thruster limits); on failure the step is the PID cascade's, which runs every step with its
@@ -349,15 +356,20 @@ class MpcProblem:
         self.n_path = n_path
         self._stage_g = N_STATE + n_path
         nlp = {"x": wv, "p": P, "f": ca.dot(rv, rv), "g": gv}
-        # Gauss-Newton Hessian of the Lagrangian: 2 J_r^T J_r (PSD, no constraint curvature)
-        jr = ca.jacobian(rv, wv)
         lam_f = ca.SX.sym("lam_f")
         lam_g = ca.SX.sym("lam_g", self.ng)
-        h_gn = 2.0 * lam_f * ca.mtimes(jr.T, jr)
+        if cfg.hessian == "exact":  # residual and dynamics curvature
+            h_lag = ca.hessian(lam_f * ca.dot(rv, rv) + ca.dot(lam_g, gv), wv)[0]
+        else:
+            # 2 J_r^T J_r: PSD, without the curvature of the residuals and of the dynamics
+            jr = ca.jacobian(rv, wv)
+            h_lag = 2.0 * lam_f * ca.mtimes(jr.T, jr)
+            if cfg.hessian == "gauss_newton_dynamics":
+                h_lag = h_lag + ca.hessian(ca.dot(lam_g, gv), wv)[0]
         hess = ca.Function(
             "nlp_hess_l",
             [wv, P, lam_f, lam_g],
-            [h_gn if cfg.solver != "ipopt" else ca.triu(h_gn)],  # IPOPT takes the upper half
+            [h_lag if cfg.solver != "ipopt" else ca.triu(h_lag)],  # IPOPT takes the upper half
             ["x", "p", "lam_f", "lam_g"],
             ["hess_gamma_x_x"],
         )
@@ -490,15 +502,19 @@ class MpcProblem:
             ]
         )
         lbx, ubx = self.lbx.copy(), self.ubx.copy()
+        fxy = target.force_xy if force_xy_override is None else force_xy_override
         if self.cfg.use_velocity_limits:
             # relaxed to the current speed when already faster, so the problem stays feasible
             lim = np.maximum(self.velocity_limit, np.abs(x0[4:8]))
+            # a fixed body X / Y force leaves surge / sway no freedom: a bound on them could
+            # only be infeasible or, when active, a constraint dependent on the fixed force
+            # (a singular QP: the SQP stops with a zero step)
+            lim[:2] = np.where(np.isnan(fxy), lim[:2], np.inf)
             for k in range(1, self.N + 1):
                 sl = self.state_index(k)
                 lbx[sl.start + 4 : sl.stop] = -lim
                 ubx[sl.start + 4 : sl.stop] = lim
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
-        fxy = target.force_xy if force_xy_override is None else force_xy_override
         for k in range(self.N):
             b = k * self._stage_g + N_STATE
             for i in range(2):
@@ -629,6 +645,7 @@ class MpcController:
         self.disturbance = np.zeros(N_DIST)
         self._plan: MpcSolution | None = None
         self._plan_stamp: float | None = None
+        self._plan_mode = ""
         self._last_x: FloatArray | None = None
         self._last_stamp: float | None = None
         self._f_cmd = np.zeros(n)
@@ -699,7 +716,7 @@ class MpcController:
 
         fault = 0 <= self.mcfg.fault_injection_after_steps <= self.steps
         override = np.array([self.mcfg.fault_injection_force_n, np.nan]) if fault else None
-        w0, lam0 = self._warm_start(x, stamp)
+        w0, lam0 = self._warm_start(x, stamp, target.mode)
         sol: MpcSolution | None
         reason = ""
         try:
@@ -748,7 +765,7 @@ class MpcController:
             unallocated = [i for i in range(6) if i not in self.allocator.allocated_rows]
             wrench[unallocated] = 0.0  # e.g. roll K: unactuated, the allocator ignores it
             self._track_fallback(wrench)
-            self._plan, self._plan_stamp = sol, stamp
+            self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
         self._f_cmd = forces.copy()
         self._last_x, self._last_stamp = x, stamp
         self.last = MpcStepInfo(
@@ -763,11 +780,23 @@ class MpcController:
         return BodyWrench.from_array(wrench)
 
     # ------------------------------------------------------------------ helpers
-    def _warm_start(self, x: FloatArray, stamp: float) -> tuple[FloatArray, FloatArray | None]:
+    def _warm_start(
+        self, x: FloatArray, stamp: float, mode: str
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Initial guess and multipliers: the last plan shifted to ``stamp`` if it was made for
+        the same request kind ``mode`` and is recent enough, otherwise a cold start.
+
+        A plan for another request kind solved another problem (a waypoint plan does not meet
+        a force request's X/Y equality, a force plan has no pose error weighted), and its
+        multipliers belong to other active constraints: at the push of a docking run (waypoint
+        to force) SQP from the shifted waypoint plan took 8 iterations, or failed without its
+        multipliers, where the cold start took 3.
+        """
         plan, t_plan = self._plan, self._plan_stamp
         if (
             plan is None
             or t_plan is None
+            or mode != self._plan_mode
             or not (0.0 <= stamp - t_plan <= self.problem.N * self.problem.h)
         ):
             return self.problem.initial_guess(x, self._f_cmd, self.disturbance), None

@@ -139,3 +139,60 @@ def test_wall_clock_budget_when_enabled_stops_the_solver_and_falls_back() -> Non
     ctrl, _ = _controller({"wall_clock_budget_enabled": True, "wall_clock_budget_s": 1e-5})
     ctrl.step(_state(), WaypointRequest(9.0, 4.0, 2.5, 0.0))
     assert ctrl.last.used_fallback and "User_Requested_Stop" in ctrl.last.reason
+
+
+# A search viewpoint of a docking run (seed 1029): 0.43 m to the side and 1.55 rad of yaw away,
+# so the plan turns at the yaw-rate limit and the dynamics' multipliers are large.
+TURN_STATE = dict(pose=NedPose(12.07, 3.19, 3.13, 0.0, 0.0, -1.51), u=0.068, r=0.055)
+TURN_REQUEST = WaypointRequest(12.12, 2.76, 3.14, 0.039)
+
+
+def _turn_state(t: float) -> VehicleState:
+    return VehicleState(
+        t,
+        TURN_STATE["pose"],
+        BodyTwist(u_m_s=TURN_STATE["u"], r_rad_s=TURN_STATE["r"]),
+    )
+
+
+def test_large_turn_waypoint_solves_within_the_iteration_cap() -> None:
+    """With the default Hessian (Gauss-Newton cost + dynamics curvature) every step of the
+    large-turn waypoint converges in at most 15 of the 25 iterations, cold start included;
+    plain Gauss-Newton converges only linearly there and runs into the cap."""
+    ctrl, _ = _controller()
+    for k in range(10):
+        ctrl.step(_turn_state(0.05 * k), TURN_REQUEST)
+        assert not ctrl.last.used_fallback, ctrl.last.reason
+        assert ctrl.last.solution.iterations <= 15
+    gn, _ = _controller({"hessian": "gauss_newton"})
+    gn.step(_turn_state(0.0), TURN_REQUEST)
+    assert gn.last.used_fallback and "Maximum_Iterations_Exceeded" in gn.last.reason
+
+
+@pytest.mark.parametrize("hessian", ["gauss_newton_dynamics", "gauss_newton"])
+def test_force_request_cold_from_rest_after_full_thrust_solves(hessian: str) -> None:
+    """A force request started cold from rest with the last forces at about 84 N surge (as
+    right after a waypoint): surge is fixed by the X force, so it is not velocity-bounded and
+    the solve succeeds (with the surge bound active the QP was singular and SQP stopped)."""
+    ctrl, _ = _controller({"hessian": hessian})
+    ctrl._f_cmd = np.array([83.7, 83.7, -3.1, 3.2, 0.0])
+    ctrl.step(_state(), ForceRequest(x_n=40.0, hold_depth_m=2.5, hold_yaw_rad=0.0))
+    assert not ctrl.last.used_fallback, ctrl.last.reason
+    tau = ctrl.params.tam @ ctrl.last.solution.forces_n.T
+    assert np.allclose(tau[0], 40.0, atol=1e-6)
+
+
+def test_request_kind_change_starts_cold_and_the_same_kind_warm() -> None:
+    """The last plan seeds the next solve (with its multipliers) only for the same request
+    kind; after waypoint -> force the solve starts cold, and every step succeeds."""
+    ctrl, _ = _controller()
+    wp = WaypointRequest(8.3, 4.0, 2.5, 0.0)
+    push = ForceRequest(x_n=40.0, hold_depth_m=2.5, hold_yaw_rad=0.0)
+    for k in range(3):
+        ctrl.step(_state(0.05 * k), wp)
+    x = np.array([8.0, 4.0, 2.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert ctrl._warm_start(x, 0.15, "waypoint")[1] is not None
+    assert ctrl._warm_start(x, 0.15, "force")[1] is None
+    for k in range(3, 6):
+        ctrl.step(_state(0.05 * k), push)
+        assert not ctrl.last.used_fallback, ctrl.last.reason
