@@ -3,9 +3,10 @@ perturbation on and an intervention wrench (30 N lateral, 10 N m yaw at the CG, 
 5 s), and measure from ground truth how much of the hold the probes stayed seated.
 
 Prints one JSON object: per seed the outcome, the seated fraction of the hold's control ticks
-and the worst probe retraction; plus the fraction over all seeds.
+and the worst probe retraction from its throat (seated = within 1 cm); plus the fraction over
+all seeds. The wrench's sign alternates from seed to seed (+y/+yaw, then -y/-yaw).
 
-    python benchmarks/stay_docked.py [--seeds 4 5] [--hold-s 60]
+    python benchmarks/stay_docked.py [--seeds 4 5] [--hold-s 60] [--controller pid|mpc]
 """
 
 from __future__ import annotations
@@ -31,8 +32,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[4, 5])
     ap.add_argument("--hold-s", type=float, default=60.0)
+    ap.add_argument("--controller", choices=["pid", "mpc"], default="pid")
     args = ap.parse_args()
-    cfg = load_config(overrides={"mission": {"hold_s": args.hold_s}})
+    cfg = load_config(
+        overrides={"mission": {"hold_s": args.hold_s}, "control": {"backend": args.controller}}
+    )
     yaw_p = math.radians(cfg.panel.pose.yaw_deg)
     h = yaw_p + math.radians(15.0)
     start = NedPose(
@@ -44,14 +48,15 @@ def main() -> None:
         yaw_p + 0.3,
     )
     rows = []
-    for seed in args.seeds:
+    for i, seed in enumerate(args.seeds):
+        sign = 1.0 if i % 2 == 0 else -1.0
         r = run_trial(
             cfg,
             TrialOptions(
                 seed=seed,
                 perturbation=True,
                 start=start,
-                intervention_wrench=BodyWrench(y_n=30.0, n_nm=10.0),
+                intervention_wrench=BodyWrench(y_n=sign * 30.0, n_nm=sign * 10.0),
             ),
         )
         rows.append(
@@ -59,7 +64,11 @@ def main() -> None:
                 "seed": seed,
                 "outcome": r["outcome"],
                 "seated_at_end": r["docked"],
+                "wrench_sign": sign,
                 "seated_fraction_while_holding": r["seated_fraction_while_holding"],
+                "worst_retraction_m": r["hold_worst_retraction_m"],
+                "collisions": r["collisions"],
+                "mpc_fallback_fraction": r["mpc_fallback_fraction"],
             }
         )
     fr = [
@@ -71,7 +80,12 @@ def main() -> None:
         json.dumps(
             {
                 "hold_s": args.hold_s,
-                "intervention_wrench": {"y_n": 30.0, "n_nm": 10.0, "ramp_s": 5.0},
+                "controller": args.controller,
+                "intervention_wrench": {
+                    "y_n": "+-30.0 (wrench_sign)",
+                    "n_nm": "+-10.0",
+                    "ramp_s": 5.0,
+                },
                 "perturbation": True,
                 "trials": rows,
                 "mean_seated_fraction": float(np.mean(fr)) if fr else None,

@@ -211,13 +211,18 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
             phase=lambda: holder["runner"].mission.status.phase.value,
         )
         docked_at: list[float | None] = [None]
+        hold_retraction: list[float] = []
 
         def truth() -> NedPose:
             return sim.true_state().pose
 
         def on_tick(_t: float) -> None:
             r = holder["runner"]
-            r.recorder.seated.append(bool(sim.contact_report().all_seated))
+            rep = sim.contact_report()
+            r.recorder.seated.append(bool(rep.all_seated))
+            if r.mission.status.phase is Phase.DOCKED:
+                # how far the worst probe has backed out of its throat (axial offset < 0)
+                hold_retraction.append(max(-p.axial_offset_m for p in rep.probes))
             if opts.intervention_wrench is not None:
                 docked = r.mission.status.phase is Phase.DOCKED
                 if docked and docked_at[0] is None:
@@ -275,6 +280,7 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
                 "dvl_readings_dropped": vehicle.dropped_dvl,
                 "false_detections_injected": runner.detector.injected,
             },
+            hold_worst_retraction_m=max(hold_retraction) if hold_retraction else None,
             estimator=_estimator_stats(runner.estimator),
             wall_time_s=time.perf_counter() - wall0,
         )

@@ -56,8 +56,8 @@ class AxisGains(StrictModel):
 def _pose_gains() -> AxisGains:
     # Tuned on the linearised plant (iauv_toolbox.control.tuning): outer-loop crossover
     # ~1 rad/s with >= 70 deg phase margin, a decade below the inner loop's. Yaw kp 3.0 (was
-    # 1.5): docked, the heading hold must supply ~40 N m against a lateral intervention force
-    # acting 0.9 m behind the probes, and a stiffer hold keeps the probes seated.
+    # 1.5, raised for an earlier docked heading hold; docked, ``contact_hold`` now holds sway
+    # and heading instead, and the campaigns were measured with 3.0).
     return AxisGains(
         surge=PidGains(kp=1.0),
         sway=PidGains(kp=1.0),
@@ -70,7 +70,7 @@ def _velocity_gains() -> AxisGains:
     # Inner loop on G = 1 / ((m + m_a) s (0.2 s + 1)) at rest (the feed-forward carries the
     # damping): kp 500 N s/m -> crossover ~3 rad/s, 45 deg phase margin, 20 dB gain margin;
     # a 20 N sway step gives ~3 cm peak error (linear model). Yaw: 200 N m s/rad, 84 deg, 16 dB;
-    # its integral may use nearly all of the ~49 N m yaw authority (docked hold).
+    # its integral may use nearly all of the ~49 N m yaw authority.
     return AxisGains(
         surge=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
         sway=PidGains(kp=500.0, ti_s=2.0, integral_limit=80.0),
@@ -252,6 +252,46 @@ class AllocationConfig(StrictModel):
         return self
 
 
+class ContactHoldConfig(StrictModel):
+    """Docked hold of sway and heading (``ForceRequest.hold_position_ne_m``), both back ends.
+
+    Seated, the probes leave the vehicle only the throat clearance (a few millimetres) of
+    lateral play and none in yaw (both side probes rest on their back stops), so the
+    free-flight cascade, tuned for metres, does not fit. Two loops in force units replace its
+    sway and yaw axes::
+
+        Y = kp * (e_y + 1/ti * int(e_y)) - kp * td * v_y     [N]
+        N = kp * e_psi - kp * td * r                         [N m]
+
+    Sway cancels a lateral load (an arm's reaction) with the sway thruster before the funnels
+    must carry it: a lateral force at the centre, 0.9 m behind the probe tips, is also a yaw
+    moment about them that only the push (40 N x 0.5 m = 20 N m) and the heading hold resist.
+    Sway may integrate, slowly: the back stops' friction (0.5 x 40 N) holds the tips still
+    until the load exceeds it, so a fast integrator winds up while they stick and then
+    overshoots (measured with ti 0.5 s: 10-15 N too much sway force, which levered a probe
+    out 7-10 mm). Heading must not integrate: with no play, any bias in the camera-measured
+    heading winds an integrator up against the back stops until one probe is levered out
+    (the free-flight yaw integral did exactly that, 1 cm every few seconds); a stiff P + D
+    adds to the back stops instead.
+
+    Measured (``benchmarks/stay_docked.py``, PID, 30 N / 10 N m both signs, perturbation on):
+    worst probe retraction over 60 s 4.1-4.6 mm with these defaults, against 3.9-4.5 mm with
+    no wrench at all (the settling right after DOCKED is declared); seated tolerance 10 mm.
+    """
+
+    sway: PidGains = PidGains(kp=1500.0, ti_s=2.0, td_s=0.4, integral_limit=60.0)
+    """Across-track loop (at the probe tips): kp [N/m], ti_s [s], td_s [s], integral_limit [N].
+    2 mm of error gives 3 N at once and 1.5 N more per second; kp * td = 600 N s/m damps the
+    ~150 kg sway mode."""
+    yaw: PidGains = PidGains(kp=4000.0, td_s=0.2)
+    """Heading loop: kp [N m/rad], td_s [s] (keep ti_s 0, see above). A probe backed out 5 mm
+    (0.29 deg) gives 20 N m on top of the back stops' 20 N m; kp * td = 800 N m s/rad."""
+    max_force_n: float = Field(80.0, gt=0)
+    """Bound on the contact-hold sway force (before the allocator's own limits) [N]."""
+    max_moment_nm: float = Field(40.0, gt=0)
+    """Bound on the contact-hold yaw moment [N m]."""
+
+
 class ControlConfig(StrictModel):
     """Controllers."""
 
@@ -275,3 +315,5 @@ class ControlConfig(StrictModel):
     """Thruster allocation."""
     mpc: MpcConfig = MpcConfig()
     """The MPC back end."""
+    contact_hold: ContactHoldConfig = ContactHoldConfig()
+    """Sway hold while docked (both back ends)."""

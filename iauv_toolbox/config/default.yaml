@@ -939,6 +939,39 @@ control:
     fault_injection_after_steps: -1
     # The infeasible body X force demanded by fault injection [N].
     fault_injection_force_n: 10000.0
+  # Sway hold while docked (both back ends).
+  contact_hold:
+    # Across-track loop (at the probe tips): kp [N/m], ti_s [s], td_s [s], integral_limit [N].
+    # 2 mm of error gives 3 N at once and 1.5 N more per second; kp * td = 600 N s/m damps the
+    # ~150 kg sway mode.
+    sway:
+      # Proportional gain [loop output unit per error unit, see the module docstring].
+      kp: 1500.0
+      # Integral time [s]; 0 disables the integral term.
+      ti_s: 2.0
+      # Derivative time [s] (the derivative acts on the measurement, not the error).
+      td_s: 0.4
+      # Bound on the magnitude of the integral term [loop output unit].
+      integral_limit: 60.0
+      # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+      tracking_time_s: null
+    # Heading loop: kp [N m/rad], td_s [s] (keep ti_s 0, see above). A probe backed out 5 mm
+    # (0.29 deg) gives 20 N m on top of the back stops' 20 N m; kp * td = 800 N m s/rad.
+    yaw:
+      # Proportional gain [loop output unit per error unit, see the module docstring].
+      kp: 4000.0
+      # Integral time [s]; 0 disables the integral term.
+      ti_s: 0.0
+      # Derivative time [s] (the derivative acts on the measurement, not the error).
+      td_s: 0.2
+      # Bound on the magnitude of the integral term [loop output unit].
+      integral_limit: 0.0
+      # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+      tracking_time_s: null
+    # Bound on the contact-hold sway force (before the allocator's own limits) [N].
+    max_force_n: 80.0
+    # Bound on the contact-hold yaw moment [N m].
+    max_moment_nm: 40.0
 # The docking mission.
 mission:
   rough_fix:
@@ -961,6 +994,10 @@ mission:
     dwell_s: 3.0
     # Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-].
     max_waypoints: 10
+    # Viewpoints are moved inside the tank (``tank.size_m``, NED from its corner) so the vehicle
+    # centre stays this far from every wall: turning in place (the yaw sweep, the turn towards
+    # the approach point) the hull ends sweep a circle of 0.86 m [m].
+    wall_margin_m: 1.3
   tolerances:
     # Position tolerance at the 2 m approach / recovery waypoint [m].
     approach_position_m: 0.15
@@ -999,6 +1036,9 @@ mission:
   max_recoveries: 3
   # How long to hold docked (fixed-base manipulation) before the mission ends [s].
   hold_s: 60.0
+  # While docked, hold the seated lateral position (camera-measured) with the sway thruster
+  # (``control.contact_hold``), so a lateral load is not left to the funnels; off = sway free.
+  hold_sway: true
   # Mission time limit (TIMEOUT) [s].
   timeout_s: 400.0
   # Abort if the EKF has not initialised (depth + USBL/GPS) by then [s].

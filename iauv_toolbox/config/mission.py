@@ -54,6 +54,10 @@ class SearchConfig(StrictModel):
     """Time spent at each look direction once reached [s]."""
     max_waypoints: int = Field(10, ge=1)
     """Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-]."""
+    wall_margin_m: float = Field(1.3, ge=0)
+    """Viewpoints are moved inside the tank (``tank.size_m``, NED from its corner) so the vehicle
+    centre stays this far from every wall: turning in place (the yaw sweep, the turn towards
+    the approach point) the hull ends sweep a circle of 0.86 m [m]."""
 
 
 class TolerancesConfig(StrictModel):
@@ -109,6 +113,9 @@ class MissionConfig(StrictModel):
     """Recoveries (lost detection or jam) allowed before ABORTED_RETRIES [-]."""
     hold_s: float = Field(60.0, ge=0)
     """How long to hold docked (fixed-base manipulation) before the mission ends [s]."""
+    hold_sway: bool = True
+    """While docked, hold the seated lateral position (camera-measured) with the sway thruster
+    (``control.contact_hold``), so a lateral load is not left to the funnels; off = sway free."""
     timeout_s: float = Field(400.0, gt=0)
     """Mission time limit (TIMEOUT) [s]."""
     estimator_init_timeout_s: float = Field(10.0, gt=0)

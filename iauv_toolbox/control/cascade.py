@@ -10,7 +10,8 @@ so K and M of the produced wrench are zero. Requests:
   rate are replaced by the pose loop's output when ``hold_depth_m`` / ``hold_yaw_rad`` are given
   (LOS sends surge with a desired depth and yaw).
 * :class:`ForceRequest`: X (and Y) open loop, straight to the allocator; depth and yaw held
-  through the cascade (the final push of §6).
+  through the cascade (the final push of §6); with ``hold_position_ne_m`` (docked) the contact
+  hold (:mod:`.contact_hold`) sets sway force and yaw moment instead, depth stays in the cascade.
 
 Limits: desired velocities are bounded by ``vehicle.velocity_limits`` (or LOS's max_surge when
 ``control.limits.precedence == "guidance"``) and by the speed the max wrench can hold against
@@ -29,8 +30,9 @@ from numpy.typing import NDArray
 
 from ..config.control import AxisGains, PidLoopConfig
 from ..config.root import Config
-from ..geometry.rotations import rpy_to_matrix, wrap_angle
+from ..geometry.rotations import euler_yaw_rate, rpy_to_matrix, wrap_angle
 from ..interfaces.controller import (
+    ForceRequest,
     Request,
     VelocityRequest,
     WaypointRequest,
@@ -38,6 +40,7 @@ from ..interfaces.controller import (
 )
 from ..types import BodyWrench, VehicleState
 from .allocation import Allocator
+from .contact_hold import ContactHold
 from .feedforward import AXES_6DOF, FeedForward
 from .pid import Pid, PidParameters
 
@@ -70,11 +73,6 @@ def pose_error(
             float(wrap_angle(waypoint.yaw_rad - yaw_rad)),
         ]
     )
-
-
-def euler_yaw_rate(roll: float, pitch: float, q: float, r: float) -> float:
-    """psi_dot = (q sin(phi) + r cos(phi)) / cos(theta) [rad/s]."""
-    return (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)
 
 
 def _loop_params(
@@ -123,7 +121,7 @@ class CascadeStep:
     """Intermediates of one cascade step (all (4,) arrays in surge, sway, heave, yaw order)."""
 
     mode: str
-    """"waypoint", "velocity" or "force"."""
+    """"waypoint", "velocity", "force" or "contact" (force request with the contact hold)."""
     pose_active: BoolArray
     pose_error: FloatArray
     """Pose error (eq. 17) of the active pose axes [m, m, m, rad] (0 elsewhere)."""
@@ -190,6 +188,7 @@ class PidCascadeController:
                 c.max_dt_s,
             )
         )
+        self.contact_hold = ContactHold(c.contact_hold, c.max_dt_s)
         self.last: CascadeStep | None = None
         self.rejected_inputs = 0
 
@@ -197,6 +196,7 @@ class PidCascadeController:
         """Forget both loops' integrals and derivative memory."""
         self.pose_pid.reset()
         self.velocity_pid.reset()
+        self.contact_hold.reset()
         self.last = None
 
     # ------------------------------------------------------------------ helpers
@@ -249,6 +249,8 @@ class PidCascadeController:
         vel_active = np.ones(4, dtype=bool)
         open_loop = np.zeros(4)
 
+        if not isinstance(request, ForceRequest):
+            self.contact_hold.reset()
         if isinstance(request, WaypointRequest):
             mode = "waypoint"
             pose_active = np.ones(4, dtype=bool)
@@ -270,13 +272,19 @@ class PidCascadeController:
             )
         else:
             mode = "force"
-            pose_active = np.array([False, False, True, True])
-            vel_active = np.array([False, False, True, True])
             target = WaypointRequest(
                 p.north_m, p.east_m, request.hold_depth_m, request.hold_yaw_rad
             )
             nu_req = np.zeros(4)
-            open_loop = np.array([request.x_n, request.y_n, 0.0, 0.0])
+            y_hold, n_hold = self.contact_hold.wrench(state, request)
+            if ContactHold.applies(request):
+                # docked: sway and yaw from the contact hold, depth through the cascade
+                mode = "contact"
+                pose_active = np.array([False, False, True, False])
+            else:
+                pose_active = np.array([False, False, True, True])
+            vel_active = pose_active.copy()
+            open_loop = np.array([request.x_n, request.y_n + y_hold, 0.0, n_hold])
 
         nu_pose, e_pose = self._pose_loop(state, target, pose_active)
         nu_d = np.where(pose_active, nu_pose, nu_req)

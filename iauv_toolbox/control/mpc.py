@@ -11,7 +11,7 @@ changes between calls), over the horizon ``k = 0 .. N-1`` with step ``h``:
 
     \\text{s.t.}\\quad x_{k+1} = F(x_k, f_k, \\hat d),\\; x_0 = x(t),\\;
     f_{min} \\le f_k \\le f_{max},\\; \\lvert\\nu_k\\rvert \\le \\nu_{max},\\;
-    T_{M} f_k = 0,\\; [T_X; T_Y] f_k = \\tau_{XY}^{ref} \\text{ (force request only)}
+    T_{M} f_k = 0,\\; [T_X; T_Y; T_N] f_k = \\tau_{XYN}^{ref} \\text{ (force request only)}
 
 ``F`` is RK4 on the 4-DoF model of :mod:`.mpc_model` (the vehicle configuration the simulator
 uses), ``e_pose`` is the pose error in the yaw frame as eq. (17), ``c_N`` the terminal factor,
@@ -20,7 +20,11 @@ from the prediction residual (:func:`disturbance_update`). Thruster forces are t
 variables, so each thruster's limit is a bound; rows of the allocation matrix that the shared
 allocator solves for but the model does not control (pitch M) are constrained to zero, so
 the allocator reproduces the planned forces exactly. Under a force request the surge / sway
-velocity bounds are dropped: the fixed X / Y force determines those velocities.
+velocity bounds are dropped: the fixed X / Y force determines those velocities. Docked (a force
+request with ``hold_position_ne_m``) the sway force and the yaw moment are the contact hold's
+(:mod:`.contact_hold`, computed by the PID fallback that runs every step) and fixed as well, so
+the MPC keeps only depth: seated, sway and yaw have millimetres of play or none, which its
+model (free water) does not describe.
 
 The solver gets the Gauss-Newton Hessian ``2 J_r^T J_r`` of the least-squares cost plus the
 exact curvature of the dynamics constraints, ``sum_i lambda_i nabla^2 g_i``
@@ -63,6 +67,7 @@ from ..interfaces.controller import (
 )
 from ..types import BodyWrench, VehicleState
 from .allocation import WRENCH_AXES, Allocator
+from .contact_hold import ContactHold
 from .feedforward import AXES_6DOF
 from .mpc_model import (
     CONTROLLED_ROWS,
@@ -95,11 +100,12 @@ class MpcTarget:
     Attributes
     ----------
     mode : str
-        ``"waypoint"``, ``"velocity"`` or ``"force"``.
+        ``"waypoint"``, ``"velocity"``, ``"force"`` or ``"contact"`` (docked force request).
     pose_ref : [north, east, down, yaw] [m, rad]; yaw unwrapped to within pi of the state's.
     velocity_ref : [u, v, w, r] [m/s, rad/s].
     pose_weight, velocity_weight : weights of the pose and velocity errors.
-    force_xy : (2,) body X, Y force the plan must produce [N], or NaN where free.
+    force_fixed : (3,) body X, Y force [N] and yaw moment N [N m] the plan must produce, NaN
+        where free.
     """
 
     mode: str
@@ -107,25 +113,31 @@ class MpcTarget:
     velocity_ref: FloatArray
     pose_weight: FloatArray
     velocity_weight: FloatArray
-    force_xy: FloatArray
+    force_fixed: FloatArray
 
 
 def request_target(
-    request: Request, state: VehicleState, cfg: MpcConfig, velocity_limit: FloatArray
+    request: Request,
+    state: VehicleState,
+    cfg: MpcConfig,
+    velocity_limit: FloatArray,
+    contact_xyn: tuple[float, float, float] | None = None,
 ) -> MpcTarget:
     """Translate a request into references and weights for the optimiser.
 
     Waypoint: pose error weighted, velocity towards zero. Velocity: velocity error weighted
     (clipped to ``velocity_limit``), heave / yaw replaced by holding ``hold_depth_m`` /
     ``hold_yaw_rad`` when given. Force: body X (and Y) force fixed, sway free, depth and yaw
-    held.
+    held; with ``contact_xyn`` (docked: the push, the contact hold's sway force [N] and yaw
+    moment [N m], as the thrusters can produce them together) X, Y and N are fixed to those
+    and only depth is held.
     """
     p = state.pose
     qp = np.asarray(cfg.pose_weight, dtype=np.float64)
     qv = np.asarray(cfg.velocity_weight, dtype=np.float64)
     qt = np.asarray(cfg.velocity_tracking_weight, dtype=np.float64)
     zero = np.zeros(N_REF)
-    free = np.full(2, np.nan)
+    free = np.full(3, np.nan)
 
     def unwrap(yaw: float) -> float:
         return p.yaw_rad + float(wrap_angle(yaw - p.yaw_rad))
@@ -151,7 +163,13 @@ def request_target(
         ref = np.array([p.north_m, p.east_m, request.hold_depth_m, unwrap(request.hold_yaw_rad)])
         wp = np.array([0.0, 0.0, qp[2], qp[3]])
         wv = np.array([0.0, 0.0, qv[2], qv[3]])
-        return MpcTarget("force", ref, zero.copy(), wp, wv, np.array([request.x_n, request.y_n]))
+        if contact_xyn is not None:
+            # N fixed leaves yaw no freedom; its weights stay (they change nothing but keep
+            # the reduced Hessian well conditioned: without them qrqp finds no descent)
+            fixed = np.array(contact_xyn, dtype=np.float64)
+            return MpcTarget("contact", ref, zero.copy(), wp, wv, fixed)
+        fixed = np.array([request.x_n, request.y_n, np.nan])
+        return MpcTarget("force", ref, zero.copy(), wp, wv, fixed)
     raise TypeError(f"controller: unknown request type {type(request).__name__}")
 
 
@@ -317,9 +335,9 @@ class MpcProblem:
         f_prev = P[o + N_DIST : o + N_DIST + nu]
 
         tam = params.tam
-        xy_rows = ca.DM(tam[[0, 1], :])
+        fixed_rows = ca.DM(tam[[0, 1, 5], :])  # X, Y, N: fixed under force / contact requests
         zr = ca.DM(zero_rows) if zero_rows.size else None
-        n_path = 2 + (zero_rows.shape[0] if zero_rows.size else 0)
+        n_path = 3 + (zero_rows.shape[0] if zero_rows.size else 0)
         sq_r = math.sqrt(cfg.effort_weight)
         sq_dr = math.sqrt(cfg.effort_rate_weight)
         sq_term = math.sqrt(cfg.terminal_weight_factor)
@@ -334,7 +352,7 @@ class MpcProblem:
             x_next = ca.SX.sym(f"x{k + 1}", N_STATE)
             w += [f_k, x_next]
             g.append(F(x_k, f_k, d) - x_next)  # x_{k+1} = F(x_k, f_k, d)
-            path = [ca.mtimes(xy_rows, f_k)]
+            path = [ca.mtimes(fixed_rows, f_k)]
             if zr is not None:
                 path.append(ca.mtimes(zr, f_k))  # unmodelled allocated rows (pitch) = 0
             g.append(ca.vertcat(*path))
@@ -482,13 +500,13 @@ class MpcProblem:
         f_prev: FloatArray,
         w0: FloatArray,
         lam0: FloatArray | None = None,
-        force_xy_override: FloatArray | None = None,
+        force_fixed_override: FloatArray | None = None,
     ) -> MpcSolution:
         """Solve from state ``x0`` (8,) for ``target`` with disturbance ``d_hat`` (4,).
 
         ``w0`` is the initial guess (``initial_guess`` or ``shifted``), ``lam0`` the
-        multipliers (g then x) to start from. ``force_xy_override`` replaces the X/Y force
-        constraint (used for fault injection).
+        multipliers (g then x) to start from. ``force_fixed_override`` replaces the X / Y / N
+        equality (NaN = free; used for fault injection).
         """
         p = np.concatenate(
             [
@@ -502,14 +520,14 @@ class MpcProblem:
             ]
         )
         lbx, ubx = self.lbx.copy(), self.ubx.copy()
-        fxy = target.force_xy if force_xy_override is None else force_xy_override
+        fxy = target.force_fixed if force_fixed_override is None else force_fixed_override
         if self.cfg.use_velocity_limits:
             # relaxed to the current speed when already faster, so the problem stays feasible
             lim = np.maximum(self.velocity_limit, np.abs(x0[4:8]))
             # a fixed body X / Y force leaves surge / sway no freedom: a bound on them could
             # only be infeasible or, when active, a constraint dependent on the fixed force
             # (a singular QP: the SQP stops with a zero step)
-            lim[:2] = np.where(np.isnan(fxy), lim[:2], np.inf)
+            lim[[0, 1, 3]] = np.where(np.isnan(fxy), lim[[0, 1, 3]], np.inf)
             for k in range(1, self.N + 1):
                 sl = self.state_index(k)
                 lbx[sl.start + 4 : sl.stop] = -lim
@@ -517,7 +535,7 @@ class MpcProblem:
         lbg, ubg = self.lbg.copy(), self.ubg.copy()
         for k in range(self.N):
             b = k * self._stage_g + N_STATE
-            for i in range(2):
+            for i in range(3):
                 if np.isnan(fxy[i]):
                     lbg[b + i], ubg[b + i] = -np.inf, np.inf
                 else:
@@ -711,17 +729,23 @@ class MpcController:
         x = self._check(state, request)
         stamp = float(state.stamp_s)
         self._observe(x, stamp)
-        target = request_target(request, state, self.mcfg, self.velocity_limit)
         pid_wrench = self.fallback.step(state, request)  # kept warm every step
+        contact = None
+        if ContactHold.applies(request):
+            # docked: X, Y, N of the fallback's push + contact hold, as the thrusters can
+            # produce them together (allocated: saturation scales them, never infeasible)
+            tau = self.params.tam @ self.allocator.solve(pid_wrench.as_array()).forces_n
+            contact = (float(tau[0]), float(tau[1]), float(tau[5]))
+        target = request_target(request, state, self.mcfg, self.velocity_limit, contact)
 
         fault = 0 <= self.mcfg.fault_injection_after_steps <= self.steps
-        override = np.array([self.mcfg.fault_injection_force_n, np.nan]) if fault else None
+        override = np.array([self.mcfg.fault_injection_force_n, np.nan, np.nan]) if fault else None
         w0, lam0 = self._warm_start(x, stamp, target.mode)
         sol: MpcSolution | None
         reason = ""
         try:
             sol = self.problem.solve(
-                x, target, self.disturbance, self._f_cmd, w0, lam0, force_xy_override=override
+                x, target, self.disturbance, self._f_cmd, w0, lam0, force_fixed_override=override
             )
         except RuntimeError as err:  # CasADi raises on e.g. NaN in evaluation
             sol, reason = None, f"solver error: {err}"

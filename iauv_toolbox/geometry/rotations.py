@@ -92,3 +92,8 @@ def relative_pose(
     Rb = rpy_to_matrix(*np.asarray(rpy_b, dtype=np.float64))
     p = Ra.T @ (np.asarray(p_b, dtype=np.float64) - np.asarray(p_a, dtype=np.float64))
     return p, matrix_to_rpy(Ra.T @ Rb)
+
+
+def euler_yaw_rate(roll: float, pitch: float, q: float, r: float) -> float:
+    """Heading rate from body rates, ``psi_dot = (q sin(phi) + r cos(phi)) / cos(theta)`` [rad/s]."""
+    return (q * math.sin(roll) + r * math.cos(roll)) / math.cos(pitch)

@@ -43,12 +43,20 @@ class VelocityRequest:
 
 @dataclass(frozen=True)
 class ForceRequest:
-    """Constant body force along X [N] while depth [m] and yaw [rad] are held; sway free."""
+    """Constant body force along X [N] while depth [m] and yaw [rad] are held.
+
+    Sway is free (``y_n`` open loop) unless ``hold_position_ne_m`` gives a (north, east) point
+    [m]: then the across-track component of the error to it (y of the yaw frame) is held by
+    the contact hold (``control.contact_hold``), added to ``y_n``; the along-track component
+    is ignored (X is the open-loop push). The docked hold sends it so that a lateral load is
+    taken by the sway thruster rather than by the funnels.
+    """
 
     x_n: float
     hold_depth_m: float
     hold_yaw_rad: float
     y_n: float = 0.0
+    hold_position_ne_m: tuple[float, float] | None = None
 
 
 Request = WaypointRequest | VelocityRequest | ForceRequest
@@ -63,7 +71,12 @@ def invalid_input(state: VehicleState, request: object) -> ValueError | TypeErro
         return ValueError(f"controller: state must be finite, is {state}")
     if not isinstance(request, WaypointRequest | VelocityRequest | ForceRequest):
         return TypeError(f"controller: unknown request type {type(request).__name__}")
-    rvals = [v for v in vars(request).values() if v is not None]
+    rvals: list[float] = []
+    for v in vars(request).values():
+        if isinstance(v, tuple):
+            rvals.extend(v)
+        elif v is not None:
+            rvals.append(v)
     if not all(math.isfinite(float(v)) for v in rvals):
         return ValueError(f"controller: request must be finite, is {request}")
     return None

@@ -110,6 +110,7 @@ class DockingMission:
         self.cfg = cfg
         self.m = cfg.mission
         self.seated_distance_m = docked_distance_m(cfg.vehicle, cfg.panel)
+        self._tip_x_m = float(np.mean([pr.tip_m[0] for pr in cfg.vehicle.probes]))
         self.status = MissionStatus()
         self._rough = NedPose(0.0, 0.0, 0.0)
         self._t_phase = 0.0
@@ -123,6 +124,7 @@ class DockingMission:
         self._push_yaw = 0.0
         self._window: deque[tuple[float, np.ndarray, float]] = deque()
         self._seat_ref: np.ndarray | None = None
+        self._hold_ne: tuple[float, float] | None = None
 
     # ------------------------------------------------------------------ set-up
     def reset(self, rough_panel: NedPose, start_s: float = 0.0) -> None:
@@ -134,19 +136,32 @@ class DockingMission:
         self._homing_progress_m = 0.0
         self._last_t = None
         self._look = 0
+        self._seat_ref = None
+        self._hold_ne = None
         self._viewpoints = self._make_viewpoints(rough_panel)
         self._enter(Phase.INIT, start_s, "mission start")
 
     def _make_viewpoints(self, rough: NedPose) -> list[tuple[np.ndarray, float]]:
         """Search viewpoints: per bearing offset, each standoff far to near, facing the rough fix;
-        the list repeats if ``max_waypoints`` asks for more."""
+        the list repeats if ``max_waypoints`` asks for more. A viewpoint closer than
+        ``search.wall_margin_m`` to a tank wall is moved inside (and faces the rough fix from
+        there): a rough fix with a large yaw error can put it against a wall."""
         s = self.m.search
+        size = np.array(self.cfg.tank.size_m[:2], dtype=np.float64)
+        lo = np.minimum(s.wall_margin_m, size / 2)
+        hi = np.maximum(size - s.wall_margin_m, size / 2)
         ring = []
         for off in s.bearing_offsets_deg:
             heading = rough.yaw_rad + math.radians(off)
             for d in s.standoffs_m:
                 p = rough.position - d * np.array([math.cos(heading), math.sin(heading), 0.0])
-                ring.append((p, heading))
+                q = p.copy()
+                q[:2] = np.clip(p[:2], lo, hi)
+                look = heading
+                v = rough.position[:2] - q[:2]
+                if not np.allclose(q, p) and np.linalg.norm(v) > 1e-6:
+                    look = math.atan2(v[1], v[0])
+                ring.append((q, look))
         return [ring[i % len(ring)] for i in range(s.max_waypoints)]
 
     # ------------------------------------------------------------------ helpers
@@ -473,7 +488,28 @@ class DockingMission:
         rel = self.measured_relative_yaw(inp)
         if off is not None and rel is not None and self._seat_ref is not None:
             # hold = now minus the measured deviation from the seated reference, so the
-            # controller's depth and yaw errors are exactly the (camera) measured deviations
+            # controller's depth, yaw and across-track errors are exactly the (camera)
+            # measured deviations
             self._push_depth = state.pose.down_m - float(off[2] - self._seat_ref[2])
             self._push_yaw = float(wrap_angle(state.pose.yaw_rad - (rel - self._seat_ref[3])))
-        return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+            if self.m.hold_sway:
+                # lateral deviation of the probe tips, not of the centre: yawing about the
+                # seated tips moves the centre sideways by x_tip * dpsi, which is not a
+                # lateral load to cancel (panel y ~ yaw-frame y when seated)
+                dpsi = float(wrap_angle(rel - self._seat_ref[3]))
+                dy = float(off[1] - self._seat_ref[1]) + self._tip_x_m * dpsi
+                psi = state.pose.yaw_rad
+                self._hold_ne = (
+                    state.pose.north_m + math.sin(psi) * dy,
+                    state.pose.east_m - math.cos(psi) * dy,
+                )
+        return self._docked_request()
+
+    def _docked_request(self) -> ForceRequest:
+        """The hold: the push, depth and yaw held, and (``hold_sway``) the seated lateral position."""
+        return ForceRequest(
+            self.m.push_force_n,
+            self._push_depth,
+            self._push_yaw,
+            hold_position_ne_m=self._hold_ne if self.m.hold_sway else None,
+        )

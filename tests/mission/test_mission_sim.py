@@ -2,7 +2,8 @@
 
 Every test runs the real stack on :class:`sim.Simulator` (MuJoCo physics, rendered frames) and
 judges the result against ground truth, which the mission never sees. Holds are shortened
-(except in the staying-docked test) to keep the suite inside its CI share.
+(the staying-docked test, in test_stay_docked_sim.py, holds the full 60 s) to keep the suite
+inside its CI share.
 """
 
 from __future__ import annotations

@@ -175,3 +175,42 @@ def test_mission_times_out() -> None:
         t += 0.1
         m.step(MissionInputs(t, state, None, None))  # never moves, never sees the panel
     assert m.status.outcome is Outcome.TIMEOUT
+
+
+def test_search_viewpoints_stay_clear_of_the_tank_walls() -> None:
+    """A rough fix 1.2 m from the east wall, 30 deg off: the 25 / 50 deg viewpoints at 3.5 m
+    would lie beyond the wall; every viewpoint keeps ``wall_margin_m`` from every wall and the
+    moved ones face the rough fix."""
+    cfg = Config()
+    m = DockingMission(cfg)
+    rough = NedPose(14.0, 6.8, 3.0, 0, 0, math.radians(30))
+    m.reset(rough)
+    margin = cfg.mission.search.wall_margin_m
+    n, e = cfg.tank.size_m[:2]
+    moved = 0
+    for p, heading in m._viewpoints:
+        assert margin - 1e-9 <= p[0] <= n - margin + 1e-9
+        assert margin - 1e-9 <= p[1] <= e - margin + 1e-9
+        bearing = math.atan2(rough.east_m - p[1], rough.north_m - p[0])
+        if abs(p[1] - (e - margin)) < 1e-9:
+            moved += 1
+            assert abs(math.remainder(heading - bearing, 2 * math.pi)) < 1e-9
+    assert moved > 0
+
+
+def test_docked_hold_holds_the_seated_lateral_position() -> None:
+    """While DOCKED the push carries the hold point for the contact hold; a perfect vehicle
+    at its seated pose gets its own position back (zero deviation). ``hold_sway: false``
+    leaves sway free."""
+    m = mission_with(hold_s=2.0)
+    goals = run(m, 5000, 0.1, panel_seen=True)
+    assert m.status.outcome is Outcome.DOCKED
+    held = [g for g in goals if isinstance(g, ForceRequest) and g.hold_position_ne_m is not None]
+    assert len(held) >= 10
+    p, _ = pose_in_front_of(PANEL, m.seated_distance_m)
+    for g in held:
+        assert g.hold_position_ne_m == pytest.approx((p[0], p[1]), abs=1e-6)
+    m2 = mission_with(hold_s=2.0, hold_sway=False)
+    goals2 = run(m2, 5000, 0.1, panel_seen=True)
+    assert m2.status.outcome is Outcome.DOCKED
+    assert all(g.hold_position_ne_m is None for g in goals2 if isinstance(g, ForceRequest))
