@@ -47,6 +47,30 @@ def trial_plan(trials: int, seed: int, perturbed_fraction: float) -> list[tuple[
     return [(seed + i, bool(flags[i])) for i in range(trials)]
 
 
+#: One thread per worker for the libraries that would otherwise start one per core each
+#: (Mesa's llvmpipe renderer, OpenMP / BLAS): K workers on K cores, not K x cores threads.
+#: Measured with two trials side by side on 2 cores: 20 s each instead of 23 s.
+WORKER_THREAD_ENV = {
+    "LP_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+}
+
+
+def _init_worker() -> None:
+    """Worker start-up (before any trial): one thread per library, see WORKER_THREAD_ENV."""
+    import os
+
+    for k, v in WORKER_THREAD_ENV.items():
+        os.environ.setdefault(k, v)
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except ImportError:  # pragma: no cover - OpenCV is a dependency
+        pass
+
+
 def _run_one(
     cfg_dict: dict[str, Any], seed: int, perturbation: bool, backend: str, out_dir: str | None
 ) -> dict[str, Any]:
@@ -171,7 +195,9 @@ def run_campaign(
                 bar(rows[-1])
         else:
             ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(
+                max_workers=workers, mp_context=ctx, initializer=_init_worker
+            ) as pool:
                 futs = [
                     pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan
                 ]
@@ -218,7 +244,7 @@ def _run_ray(
         ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         started = True
     try:
-        remote = ray.remote(num_cpus=1)(_run_one)
+        remote = ray.remote(num_cpus=1, runtime_env={"env_vars": WORKER_THREAD_ENV})(_run_one)
         refs = [remote.remote(cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan]
         rows: list[dict[str, Any]] = []
         pending = list(refs)
