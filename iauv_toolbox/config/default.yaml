@@ -1014,6 +1014,10 @@ mission:
   dock_detection:
     # |measured centre-to-target distance - seated distance| must be below this [m].
     seat_distance_tol_m: 0.02
+    # Every probe tip, placed from the measured relative pose (6-DoF) and the layout, must be
+    # within this of its seated position along the docking axis [m]; below the 1 cm a seated
+    # probe may be short (``panel.funnel_geometry.seat_axial_tolerance_m``).
+    tip_shortfall_tol_m: 0.006
     # Measured lateral / vertical offset from the docking axis must be below this [m].
     lateral_tol_m: 0.03
     # Body speed (DVL-driven estimate) below which the vehicle counts as stopped [m/s].

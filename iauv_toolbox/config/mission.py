@@ -82,6 +82,10 @@ class DockDetectionConfig(StrictModel):
 
     seat_distance_tol_m: float = Field(0.02, gt=0)
     """|measured centre-to-target distance - seated distance| must be below this [m]."""
+    tip_shortfall_tol_m: float = Field(0.006, gt=0)
+    """Every probe tip, placed from the measured relative pose (6-DoF) and the layout, must be
+    within this of its seated position along the docking axis [m]; below the 1 cm a seated
+    probe may be short (``panel.funnel_geometry.seat_axial_tolerance_m``)."""
     lateral_tol_m: float = Field(0.03, gt=0)
     """Measured lateral / vertical offset from the docking axis must be below this [m]."""
     still_speed_m_s: float = Field(0.02, gt=0)

@@ -29,7 +29,7 @@ import numpy as np
 
 from ..config import Config
 from ..geometry.layout import docked_distance_m
-from ..geometry.rotations import relative_pose, rot_z, wrap_angle
+from ..geometry.rotations import relative_pose, rot_z, rpy_to_matrix, wrap_angle
 from ..interfaces.controller import ForceRequest, WaypointRequest
 from ..interfaces.detection import PanelDetection
 from ..types import NedPose, VehicleState
@@ -110,7 +110,8 @@ class DockingMission:
         self.cfg = cfg
         self.m = cfg.mission
         self.seated_distance_m = docked_distance_m(cfg.vehicle, cfg.panel)
-        self._tip_x_m = float(np.mean([pr.tip_m[0] for pr in cfg.vehicle.probes]))
+        self._tips_body = np.array([pr.tip_m for pr in cfg.vehicle.probes], dtype=np.float64)
+        self._tip_x_m = float(np.mean(self._tips_body[:, 0]))
         self.status = MissionStatus()
         self._rough = NedPose(0.0, 0.0, 0.0)
         self._t_phase = 0.0
@@ -429,21 +430,52 @@ class DockingMission:
                 return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
         return wp
 
+    def tip_shortfalls_m(self, inp: MissionInputs, state: VehicleState) -> np.ndarray | None:
+        """How far each probe tip is short of its seated position along the docking axis [m]
+        (> 0 = short), from the measured relative pose (the camera's full 6-DoF when fresh,
+        else the EKF) and the layout. One side probe short while the centre is at the seated
+        range shows as yaw, the bottom one as pitch: the range alone cannot tell."""
+        dd = self.m.dock_detection
+        if self._recent(inp.detection, inp.stamp_s, dd.max_measurement_age_s):
+            assert inp.detection is not None
+            p, rpy = relative_pose(
+                inp.detection.position_body_m, inp.detection.rpy_body_rad, np.zeros(3), np.zeros(3)
+            )
+            R = rpy_to_matrix(*rpy)
+        elif inp.panel is not None:
+            p = vehicle_in_panel_frame(state, inp.panel.pose)
+            ps = state.pose
+            R = rot_z(inp.panel.pose.yaw_rad).T @ rpy_to_matrix(
+                ps.roll_rad, ps.pitch_rad, ps.yaw_rad
+            )
+        else:
+            return None
+        tips_x = p[0] + (self._tips_body @ R.T)[:, 0]
+        # the back stops: where the foremost tip is at the seated distance (one plane)
+        stop_x = -self.seated_distance_m + float(np.max(self._tips_body[:, 0]))
+        return np.asarray(stop_x - tips_x)
+
     def _seated(self, inp: MissionInputs, state: VehicleState, t: float) -> bool:
         """Probes seated, judged over the last ``settle_s``: the mean measured range is at the
-        seated distance of the layout, the mean offsets from the docking axis are small and the
-        vehicle is at rest although it pushes. A probe jammed on a rim stops short of that range."""
+        seated distance of the layout, every probe tip (from the measured relative pose) is
+        within ``tip_shortfall_tol_m`` of its seated position, the mean offsets from the
+        docking axis are small and the vehicle is at rest although it pushes. A probe jammed on
+        a rim stops short of that range; one still sliding in leaves its tip short."""
         dd = self.m.dock_detection
         off, rel = self.measured_offset(inp), self.measured_relative_yaw(inp)
-        sample = None if off is None or rel is None else np.append(off, rel)
+        short = self.tip_shortfalls_m(inp, state)
+        sample = (
+            None if off is None or rel is None or short is None else np.hstack([off, rel, short])
+        )
         stats = self._window_mean(sample, state, t, dd.settle_s)
         if stats is None:
             return False
         o, v = stats
-        self._seat_ref = o
+        self._seat_ref = o[:4]
         dist_ok = abs(-o[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
+        tips_ok = float(np.max(np.abs(o[4:]))) <= dd.tip_shortfall_tol_m
         lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
-        return bool(dist_ok and lat_ok and v < dd.still_speed_m_s)
+        return bool(dist_ok and tips_ok and lat_ok and v < dd.still_speed_m_s)
 
     def _step_push(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         dd = self.m.dock_detection
