@@ -36,17 +36,21 @@ def tip_offset_pose(cfg: Config, offset_yz_m: tuple[float, float], yaw_error_deg
     return NedPose(*(float(v) for v in p), 0.0, 0.0, yaw + psi)
 
 
+#: the tip offset's direction in the mouth plane (panel y, z)
+IN_EACH_DIRECTION = pytest.mark.parametrize(
+    "direction",
+    [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)],
+    ids=["stbd", "port", "down", "up"],
+)
+
+
 def push(sim: Simulator, pose: NedPose, duration_s: float = SETTLE_S) -> None:
     sim.reset(pose)
     sim.set_external_wrench(BodyWrench(x_n=PUSH_N))
     sim.advance(duration_s)
 
 
-@pytest.mark.parametrize(
-    "direction",
-    [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)],
-    ids=["stbd", "port", "down", "up"],
-)
+@IN_EACH_DIRECTION
 def test_probes_seat_from_0p8_mouth_radius_offset_and_1deg_yaw(
     sim: Simulator, cfg: Config, direction: tuple[float, float]
 ) -> None:
@@ -59,11 +63,7 @@ def test_probes_seat_from_0p8_mouth_radius_offset_and_1deg_yaw(
     assert not rep.hull_collision and rep.collision_events == 0
 
 
-@pytest.mark.parametrize(
-    "direction",
-    [(1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0)],
-    ids=["stbd", "port", "down", "up"],
-)
+@IN_EACH_DIRECTION
 def test_probes_do_not_seat_from_1p2_mouth_radius_offset(
     sim: Simulator, cfg: Config, direction: tuple[float, float]
 ) -> None:
