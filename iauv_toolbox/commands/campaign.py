@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from ._common import add_config_args, config_from_args
@@ -29,6 +30,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--keep-trials", action="store_true", help="also write each trial's report and plots"
     )
     p.add_argument("--out", default="runs/campaign", help="output folder")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted campaign in --out: trials already in its trials.jsonl are "
+        "kept, the rest run (same configuration, seed, fraction and --trials)",
+    )
     p.set_defaults(func=run)
 
 
@@ -42,16 +49,21 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from ..runtime.campaign import results_table, run_campaign
 
-    res = run_campaign(
-        cfg,
-        trials=args.trials,
-        seed=args.seed,
-        perturbed_fraction=args.perturbed_fraction,
-        workers=args.workers,
-        engine=args.engine,
-        out_dir=args.out,
-        keep_trial_outputs=args.keep_trials,
-    )
+    try:
+        res = run_campaign(
+            cfg,
+            trials=args.trials,
+            seed=args.seed,
+            perturbed_fraction=args.perturbed_fraction,
+            workers=args.workers,
+            engine=args.engine,
+            out_dir=args.out,
+            keep_trial_outputs=args.keep_trials,
+            resume=args.resume,
+        )
+    except ValueError as err:  # e.g. --resume of a different campaign
+        print(f"iauv campaign: {err}", file=sys.stderr)
+        return 2
     print(results_table(res, cfg.control.backend))
     print(f"outcomes: {res['outcomes']}")
     print(f"wrote {Path(args.out) / 'campaign.json'} and campaign_errors.png")

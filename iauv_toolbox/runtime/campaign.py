@@ -7,6 +7,7 @@ uses seed ``seed + i``; which trials have the perturbation thruster on is drawn 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import multiprocessing as mp
@@ -173,39 +174,76 @@ def run_campaign(
     backend: str = "sim",
     keep_trial_outputs: bool = False,
     progress: bool = True,
+    resume: bool = False,
 ) -> dict[str, Any]:
-    """Run a campaign; returns ``campaign.json``'s content (also written to ``out_dir``)."""
+    """Run a campaign; returns ``campaign.json``'s content (also written to ``out_dir``).
+
+    With ``out_dir`` every finished trial's row is appended to ``trials.jsonl`` at once, so an
+    interrupted campaign loses at most the trials in flight; ``resume=True`` keeps the rows
+    found there and runs only the missing trials (the campaign's identity in
+    ``campaign_plan.json`` — configuration, back end, seed, fraction, trial count — must match,
+    else :class:`ValueError` names what differs).
+    """
     plan = trial_plan(trials, seed, perturbed_fraction)
     cfg_dict = cfg.model_dump(mode="json")
     out = Path(out_dir) if out_dir is not None else None
+    done: list[dict[str, Any]] = []
+    log_row: Callable[[dict[str, Any]], None] = lambda _r: None  # noqa: E731
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
+        ident = {
+            "config_sha256": hashlib.sha256(
+                json.dumps(cfg_dict, sort_keys=True).encode()
+            ).hexdigest(),
+            "backend": backend,
+            "seed": seed,
+            "perturbed_fraction": perturbed_fraction,
+            "trials": trials,
+        }
+        done = _resume_rows(out, ident, plan) if resume else []
+        (out / "campaign_plan.json").write_text(json.dumps(ident, indent=2))
+        jsonl = out / "trials.jsonl"
+        jsonl.write_text("".join(json.dumps(r, default=_json_default) + "\n" for r in done))
+
+        def log_row(r: dict[str, Any]) -> None:
+            with jsonl.open("a") as f:
+                f.write(json.dumps(r, default=_json_default) + "\n")
+    elif resume:
+        raise ValueError("resume needs the output folder of the interrupted campaign")
+    have = {int(r["seed"]) for r in done}
+    todo = [(s, pert) for s, pert in plan if s not in have]
 
     def trial_dir(s: int) -> str | None:
         return (
             str(out / "trials" / f"seed_{s}") if (out is not None and keep_trial_outputs) else None
         )
 
-    rows: list[dict[str, Any]] = []
-    bar = _progress(len(plan), enabled=progress, desc=f"campaign ({cfg.control.backend})")
+    rows: list[dict[str, Any]] = list(done)
+    bar = _progress(
+        len(plan), enabled=progress, desc=f"campaign ({cfg.control.backend})", done=done
+    )
+
+    def finished(r: dict[str, Any]) -> None:
+        rows.append(r)
+        log_row(r)
+        bar(r)
+
     if engine == "local":
         if workers <= 1:
-            for s, pert in plan:
-                rows.append(_run_one(cfg_dict, s, pert, backend, trial_dir(s)))
-                bar(rows[-1])
+            for s, pert in todo:
+                finished(_run_one(cfg_dict, s, pert, backend, trial_dir(s)))
         else:
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(
                 max_workers=workers, mp_context=ctx, initializer=_init_worker
             ) as pool:
                 futs = [
-                    pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan
+                    pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s)) for s, p in todo
                 ]
                 for f in as_completed(futs):
-                    rows.append(f.result())
-                    bar(rows[-1])
+                    finished(f.result())
     elif engine == "ray":
-        rows = _run_ray(cfg_dict, plan, backend, workers, trial_dir, bar)
+        _run_ray(cfg_dict, todo, backend, workers, trial_dir, finished)
     else:
         raise ValueError(f"engine must be 'local' or 'ray', is {engine!r}")
     bar(None)
@@ -233,8 +271,9 @@ def _run_ray(
     backend: str,
     workers: int,
     trial_dir: Callable[[int], str | None],
-    bar: Callable[[dict[str, Any] | None], None],
-) -> list[dict[str, Any]]:
+    on_row: Callable[[dict[str, Any]], None],
+) -> None:
+    """Run ``plan`` as Ray tasks; ``on_row`` gets each trial's report as it finishes."""
     try:
         import ray
     except ImportError as err:
@@ -245,26 +284,52 @@ def _run_ray(
         started = True
     try:
         remote = ray.remote(num_cpus=1, runtime_env={"env_vars": WORKER_THREAD_ENV})(_run_one)
-        refs = [remote.remote(cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan]
-        rows: list[dict[str, Any]] = []
-        pending = list(refs)
+        pending = [remote.remote(cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan]
         while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            rows.append(ray.get(done[0]))
-            bar(rows[-1])
-        return rows
+            ready, pending = ray.wait(pending, num_returns=1)
+            on_row(ray.get(ready[0]))
     finally:
         if started:
             ray.shutdown()
 
 
-def _progress(total: int, enabled: bool, desc: str) -> Callable[[dict[str, Any] | None], None]:
+def _resume_rows(
+    out: Path, ident: dict[str, Any], plan: list[tuple[int, bool]]
+) -> list[dict[str, Any]]:
+    """The rows of an interrupted campaign in ``out`` that belong to this one's plan."""
+    plan_file, jsonl = out / "campaign_plan.json", out / "trials.jsonl"
+    if not plan_file.exists() or not jsonl.exists():
+        return []
+    old = json.loads(plan_file.read_text())
+    diff = [k for k in ident if old.get(k) != ident[k]]
+    if diff:
+        raise ValueError(
+            f"cannot resume the campaign in {out}: it differs in {', '.join(diff)} "
+            "(config_sha256 = the configuration)"
+        )
+    wanted = dict(plan)
+    rows: dict[int, dict[str, Any]] = {}
+    for line in jsonl.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut short by the interruption: that trial runs again
+        s = int(r.get("seed", -1))
+        if s in wanted and bool(r.get("perturbation")) == wanted[s] and r.get("outcome") != "ERROR":
+            rows[s] = r
+    return list(rows.values())
+
+
+def _progress(
+    total: int, enabled: bool, desc: str, done: list[dict[str, Any]] | None = None
+) -> Callable[[dict[str, Any] | None], None]:
     if not enabled:
         return lambda _r: None
     from tqdm import tqdm
 
-    t = tqdm(total=total, desc=desc, unit="trial")
-    ok = [0]
+    done = done or []
+    t = tqdm(total=total, initial=len(done), desc=desc, unit="trial")
+    ok = [sum(int(r.get("outcome") == "DOCKED") for r in done)]
 
     def update(row: dict[str, Any] | None) -> None:
         if row is None:

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from iauv_toolbox.config import load_config
 from iauv_toolbox.runtime.campaign import run_campaign
 
@@ -34,6 +36,28 @@ def test_short_campaign_every_trial_docks(tmp_path: Path) -> None:
     assert len(data["rows"]) == 3 and data["success_rate"] == 1.0
     assert set(data["sigma"]) == {"north_m", "east_m", "down_m", "yaw_deg"}
     assert (tmp_path / "campaign_errors.png").stat().st_size > 10_000
+
+    # interrupted after two trials: --resume keeps them and runs only the third, which gives
+    # the same report as before (same seed); another seed is refused before anything runs
+    jsonl = tmp_path / "trials.jsonl"
+    lines = jsonl.read_text().splitlines()
+    assert len(lines) == 3
+    jsonl.write_text("\n".join(lines[:2]) + "\n" + lines[2][:40])  # last line cut short
+    kept = {json.loads(x)["seed"] for x in lines[:2]}
+    again = run_campaign(
+        cfg, 3, 100, 0.67, workers=1, out_dir=tmp_path, progress=False, resume=True
+    )
+    rerun = [r for r in again["rows"] if r["seed"] not in kept]
+    assert len(rerun) == 1
+    before = {r["seed"]: r for r in data["rows"]}
+    for r in again["rows"]:
+        assert r["outcome"] == before[r["seed"]]["outcome"]
+        assert r["prewaypoint_error"] == before[r["seed"]]["prewaypoint_error"]
+    assert [r["wall_time_s"] for r in again["rows"] if r["seed"] in kept] == [
+        before[s]["wall_time_s"] for s in sorted(kept)
+    ]
+    with pytest.raises(ValueError, match="differs in seed"):
+        run_campaign(cfg, 3, 101, 0.67, workers=1, out_dir=tmp_path, progress=False, resume=True)
 
 
 def test_ray_engine_runs_the_trials_as_ray_tasks(tmp_path: Path) -> None:
