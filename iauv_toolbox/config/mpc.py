@@ -33,8 +33,13 @@ class MpcDisturbanceObserverConfig(StrictModel):
 
     enabled: bool = True
     """Estimate the disturbance; when off the MPC assumes none (and keeps a steady error)."""
-    time_constant_s: Vec4 = (1.0, 1.0, 1.0, 1.0)
-    """Filter time constant per DoF [s] (surge, sway, heave, yaw); longer = less noise."""
+    time_constant_s: Vec4 = (2.0, 0.5, 2.0, 2.0)
+    """Filter time constant per DoF [s] (surge, sway, heave, yaw); longer = less noise. The
+    velocity it compares with the model comes from the EKF's constant-velocity estimate
+    (DVL at 5 Hz), so a short one feeds estimate noise back into the pose hold (see
+    ``MpcConfig.effort_rate_weight``). Sway is the fast one: it is the axis a lateral load
+    (current, perturbation, a tether) pushes, and 1 s there let a 20 N step drive the hold
+    5.4 cm off with the smoother thrust; 0.5 s keeps it at 4.4 cm."""
     limit: Vec4 = (150.0, 150.0, 150.0, 40.0)
     """Clamp on the estimate's magnitude per DoF [N, N, N, N m]."""
     max_dt_s: float = Field(0.5, gt=0)
@@ -69,9 +74,14 @@ class MpcConfig(StrictModel):
     [s^2/m^2, s^2/m^2, s^2/m^2, s^2/rad^2]."""
     effort_weight: float = Field(1e-4, ge=0.0)
     """Weight on each thruster's squared force [1/N^2]."""
-    effort_rate_weight: float = Field(2e-3, ge=0.0)
+    effort_rate_weight: float = Field(0.02, ge=0.0)
     """Weight on each thruster's squared force change between steps (the first one against
-    the last applied force) [1/N^2]."""
+    the last applied force) [1/N^2]. It sets how hard the MPC chases estimate noise. At 0.002
+    with a 1 s disturbance observer, the pose hold on EKF estimates (depth 10 Hz, DVL 5 Hz,
+    camera 10 Hz) dithered (heave +-1 cm, +-20 N, period ~1.6 s; mean estimated speed just
+    above the 2 cm/s the pre-docking waypoint asks for): it took the 100-trial campaign
+    25.6 s on average to settle there (up to 120 s) against 5.8 s for the PID. At 0.02 with
+    the observer's 2 s (0.5 s in sway) the six slowest of those seeds settle in 3-13 s."""
     terminal_weight_factor: float = Field(5.0, ge=0.0)
     """The last predicted state's pose and velocity weights are this times the stage ones [-]."""
     use_velocity_limits: bool = True

@@ -157,16 +157,27 @@ def _turn_state(t: float) -> VehicleState:
 
 def test_large_turn_waypoint_solves_within_the_iteration_cap() -> None:
     """With the default Hessian (Gauss-Newton cost + dynamics curvature) every step of the
-    large-turn waypoint converges in at most 15 of the 25 iterations, cold start included;
-    plain Gauss-Newton converges only linearly there and runs into the cap."""
-    ctrl, _ = _controller()
-    for k in range(10):
-        ctrl.step(_turn_state(0.05 * k), TURN_REQUEST)
-        assert not ctrl.last.used_fallback, ctrl.last.reason
-        assert ctrl.last.solution.iterations <= 15
-    gn, _ = _controller({"hessian": "gauss_newton"})
+    large-turn waypoint converges in at most 15 of the 25 iterations, cold start included,
+    at the default effort-rate weight and at the ten times lighter one of earlier versions
+    (where the problem is worst conditioned). There plain Gauss-Newton converges only
+    linearly and runs into the cap; at the default weight it converges, in more iterations
+    than the default Hessian."""
+    iterations = {}
+    for rate in (None, 0.002):
+        ctrl, _ = _controller({} if rate is None else {"effort_rate_weight": rate})
+        for k in range(10):
+            ctrl.step(_turn_state(0.05 * k), TURN_REQUEST)
+            assert not ctrl.last.used_fallback, ctrl.last.reason
+            assert ctrl.last.solution.iterations <= 15
+            if k == 0:
+                iterations[rate] = ctrl.last.solution.iterations
+    gn, _ = _controller({"hessian": "gauss_newton", "effort_rate_weight": 0.002})
     gn.step(_turn_state(0.0), TURN_REQUEST)
     assert gn.last.used_fallback and "Maximum_Iterations_Exceeded" in gn.last.reason
+    gn, _ = _controller({"hessian": "gauss_newton"})
+    gn.step(_turn_state(0.0), TURN_REQUEST)
+    assert not gn.last.used_fallback, gn.last.reason
+    assert gn.last.solution.iterations > iterations[None]
 
 
 @pytest.mark.parametrize("hessian", ["gauss_newton_dynamics", "gauss_newton"])
