@@ -7,6 +7,7 @@ and the worst probe retraction from its throat (seated = within 1 cm); plus the 
 all seeds. The wrench's sign alternates from seed to seed (+y/+yaw, then -y/-yaw).
 
     python benchmarks/stay_docked.py [--seeds 4 5] [--hold-s 60] [--controller pid|mpc]
+        [--first-sign 1|-1]
 """
 
 from __future__ import annotations
@@ -33,6 +34,14 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[4, 5])
     ap.add_argument("--hold-s", type=float, default=60.0)
     ap.add_argument("--controller", choices=["pid", "mpc"], default="pid")
+    ap.add_argument(
+        "--first-sign",
+        type=int,
+        choices=[1, -1],
+        default=1,
+        help="wrench sign of the first seed; it alternates from there (run seeds one per "
+        "process with an explicit sign to reproduce a row of a multi-seed run)",
+    )
     args = ap.parse_args()
     cfg = load_config(
         overrides={"mission": {"hold_s": args.hold_s}, "control": {"backend": args.controller}}
@@ -49,7 +58,7 @@ def main() -> None:
     )
     rows = []
     for i, seed in enumerate(args.seeds):
-        sign = 1.0 if i % 2 == 0 else -1.0
+        sign = float(args.first_sign) * (1.0 if i % 2 == 0 else -1.0)
         r = run_trial(
             cfg,
             TrialOptions(
