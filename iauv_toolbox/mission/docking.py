@@ -112,6 +112,9 @@ class DockingMission:
         self.seated_distance_m = docked_distance_m(cfg.vehicle, cfg.panel)
         self._tips_body = np.array([pr.tip_m for pr in cfg.vehicle.probes], dtype=np.float64)
         self._tip_x_m = float(np.mean(self._tips_body[:, 0]))
+        # the back stops along the docking axis, in the panel frame: where the foremost tip is
+        # at the seated distance (one plane)
+        self._stop_x_m = -self.seated_distance_m + float(np.max(self._tips_body[:, 0]))
         self.status = MissionStatus()
         self._rough = NedPose(0.0, 0.0, 0.0)
         self._t_phase = 0.0
@@ -451,9 +454,7 @@ class DockingMission:
         else:
             return None
         tips_x = p[0] + (self._tips_body @ R.T)[:, 0]
-        # the back stops: where the foremost tip is at the seated distance (one plane)
-        stop_x = -self.seated_distance_m + float(np.max(self._tips_body[:, 0]))
-        return np.asarray(stop_x - tips_x)
+        return np.asarray(self._stop_x_m - tips_x)
 
     def _seated(self, inp: MissionInputs, state: VehicleState, t: float) -> bool:
         """Probes seated, judged over the last ``settle_s``: the mean measured range is at the
