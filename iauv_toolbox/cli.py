@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
 
 #: sub-command modules, in the order ``iauv --help`` lists them
 COMMANDS = ("dock", "campaign", "detect", "sim_demo", "config_cmd")
@@ -30,6 +31,15 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # command not built yet
             raise
         mod.register(sub)
+    # commands of packages built on the core (e.g. ``iauv boards`` of hw_interfaces) register
+    # themselves in this entry-point group: the core never imports them by name
+    for ep in sorted(entry_points(group="iauv_toolbox.commands"), key=lambda e: e.name):
+        try:
+            ep.load().register(sub)
+        except ModuleNotFoundError as err:
+            if err.name is not None and ep.value.startswith(err.name):
+                continue  # the package's command is not built yet
+            raise
     return parser
 
 

@@ -60,6 +60,7 @@ from iauv_toolbox.interfaces.measurements import (  # noqa: E402
     Measurement,
     ThrusterCommand,
 )
+from iauv_toolbox.interfaces.vehicle import VehicleHealth  # noqa: E402
 from iauv_toolbox.types import BodyTwist, BodyWrench, NedPose, VehicleState  # noqa: E402
 
 from .contacts import ContactMonitor, ContactReport  # noqa: E402
@@ -332,6 +333,20 @@ class Simulator:
             self.rejected_commands += 1
             raise
         self.data.ctrl[:] = forces
+
+    def neutral(self) -> None:
+        """All thruster setpoints to zero at once (the produced forces then decay with the
+        thrusters' lag); never raises."""
+        self.thrusters.reset()
+        self.data.ctrl[:] = 0.0
+
+    def health(self) -> VehicleHealth:
+        """Always healthy: the simulated boards never go silent."""
+        return VehicleHealth()
+
+    def diagnostics(self) -> dict[str, Any]:
+        """``rejected_commands``: commands refused by :meth:`command`."""
+        return {"rejected_commands": int(self.rejected_commands)}
 
     def advance(self, until_s: float) -> list[Measurement]:
         """Run the physics to ``until_s`` (rounded to the nearest physics step) and return the

@@ -1,11 +1,13 @@
 """One simulated docking trial (paper §7 protocol) and its ground-truth evaluation.
 
 A trial starts the vehicle at a seeded random pose in the tank (clear of walls and structure),
-gives the mission a rough panel fix (the true panel pose plus a seeded error, standing in for
-the future acoustic fix), optionally switches the §7 perturbation thruster on, runs the whole
-stack of the core (EKF-SLAM, ORB detector on rendered frames, mission, controller, allocator)
-on the :class:`~sim.simulator.Simulator`, and evaluates the run against ground truth — which the
-mission itself never sees.
+gives the mission a rough panel fix (the operator's ``mission.panel_fix`` when configured, else
+the true panel pose plus a seeded error standing in for the future acoustic fix), optionally
+switches the §7 perturbation thruster on, runs the whole stack of the core (EKF-SLAM, ORB
+detector on rendered frames, mission, controller, allocator) on the
+:class:`~sim.simulator.Simulator`, and evaluates the run against ground truth — which the mission
+itself never sees. The report is the core's :func:`~iauv_toolbox.runtime.report.mission_report`
+(what the vehicle knows) with the ground-truth fields added on top.
 """
 
 from __future__ import annotations
@@ -22,10 +24,16 @@ import numpy as np
 from iauv_toolbox.config import Config
 from iauv_toolbox.geometry.layout import panel_frame, pose_in_front, structure_boxes
 from iauv_toolbox.geometry.rotations import wrap_angle
+from iauv_toolbox.interfaces.vehicle import VehicleInterface
 from iauv_toolbox.mission.outcomes import Outcome, Phase
-from iauv_toolbox.runtime.assembly import build_runner
+from iauv_toolbox.runtime.assembly import build_runner, operator_panel_fix
 from iauv_toolbox.runtime.faults import FaultyDetector, FaultyVehicle
-from iauv_toolbox.runtime.loop import RunResult
+from iauv_toolbox.runtime.loop import MissionRunner, RunResult
+from iauv_toolbox.runtime.report import estimator_stats as _estimator_stats  # noqa: F401 (re-export)
+from iauv_toolbox.runtime.report import front_of as _front
+from iauv_toolbox.runtime.report import jsonable as _jsonable
+from iauv_toolbox.runtime.report import mission_report, pose_dict, run_summary
+from iauv_toolbox.runtime.report import pose_error as _pose_error
 from iauv_toolbox.types import BodyWrench, NedPose
 
 from .simulator import Simulator
@@ -47,7 +55,31 @@ class TrialOptions:
     start: NedPose | None = None
     """Start pose; None = seeded random start."""
     rough_panel: NedPose | None = None
-    """Rough panel fix; None = true pose plus the configured seeded error."""
+    """Rough panel fix; None = the operator's ``mission.panel_fix`` when configured, else the
+    true pose plus the configured seeded error (``mission.rough_fix``)."""
+    raise_on_stop: bool = True
+    """When the run was STOPPED, raise after the report is written, so a caller running many
+    trials stops too or records the trial as failed: KeyboardInterrupt for Ctrl-C,
+    ``SystemExit(143)`` for SIGTERM, :class:`TrialStopped` for an exception in the stack.
+    False: return the report (``iauv dock`` reports the stop itself)."""
+
+
+class TrialStopped(RuntimeError):
+    """A trial's run was STOPPED by an exception in the stack; :attr:`report` holds its report
+    (with the traceback in ``report["stop"]``)."""
+
+    def __init__(self, report: dict[str, Any]) -> None:
+        super().__init__(f"trial stopped in {report['stop']['where']}: {report['stop']['message']}")
+        self.report = report
+
+
+def _raise_stop(report: dict[str, Any]) -> None:
+    kind = report["stop"]["kind"]
+    if kind == "interrupt":
+        raise KeyboardInterrupt
+    if kind == "sigterm":
+        raise SystemExit(143)
+    raise TrialStopped(report)
 
 
 def sample_start(cfg: Config, rng: np.random.Generator) -> NedPose:
@@ -96,53 +128,59 @@ def rough_panel_fix(cfg: Config, true_panel: NedPose, rng: np.random.Generator) 
     )
 
 
-def _pose_error(pose: np.ndarray, ref_p: np.ndarray, ref_yaw: float) -> np.ndarray:
-    """[north, east, down, yaw] error of (n, e, d, roll, pitch, yaw) rows against a reference."""
-    e = np.empty((pose.shape[0], 4))
-    e[:, :3] = pose[:, :3] - ref_p
-    e[:, 3] = wrap_angle(pose[:, 5] - ref_yaw)
-    return e
+def evaluate(
+    cfg: Config,
+    result: RunResult,
+    sim: Simulator,
+    controller: object,
+    runner: MissionRunner | None = None,
+    vehicle: VehicleInterface | None = None,
+) -> dict[str, Any]:
+    """The run's report: :func:`~iauv_toolbox.runtime.report.mission_report` (what the vehicle
+    knows; :func:`~iauv_toolbox.runtime.report.run_summary` when no ``runner`` is given) plus
+    the ground-truth scoring from the simulator: ``docked``, ``false_docked``,
+    ``seated_at_declare``, ``seated_fraction_while_holding``, ``prewaypoint_error``,
+    ``localization_rmse_m`` and ``collisions``.
 
-
-def evaluate(cfg: Config, result: RunResult, sim: Simulator, controller: object) -> dict[str, Any]:
-    """Ground-truth evaluation of a finished run (the numbers the report holds)."""
-    st_changes = result.recorder.phase_changes
-    a = result.recorder.arrays()
-    t = a["t_s"]
-    first = {ph: ts for ts, ph, _ in reversed(st_changes)}
+    ``vehicle`` is the vehicle the runner drove (default: ``sim``).
+    """
+    if runner is not None:
+        out = mission_report(cfg, result, runner, vehicle if vehicle is not None else sim)
+    else:
+        out = run_summary(cfg, result, controller)
+        out.update(recoveries=0, vehicle=sim.diagnostics())
+    first = {ph: ts for ts, ph, _ in reversed(result.recorder.phase_changes)}
     push_s = first.get(Phase.PUSH.value)
     docked_s = first.get(Phase.DOCKED.value)
-    start_s = st_changes[0][0] if st_changes else 0.0
-    phase2_s = first.get(Phase.APPROACH.value)
+    a = result.recorder.arrays()
+    t = a["t_s"]
 
     true_panel = sim.true_panel_pose()
-    out: dict[str, Any] = {}
     pre_err: dict[str, float] | None = None
-    pre_err_est: dict[str, float] | None = None
     if push_s is not None:
         win = (t >= push_s - 1.0) & (t < push_s)
-        p_true, yaw_true = _front(true_panel, cfg.mission.predock_distance_m)
-        e = _pose_error(a["true_pose"][win], p_true, yaw_true).mean(axis=0)
-        pre_err = {"north_m": e[0], "east_m": e[1], "down_m": e[2], "yaw_rad": e[3]}
-        est_panel = a["est_panel"][win]
-        rows = []
-        for pose, lm in zip(a["est_pose"][win], est_panel, strict=True):
-            pe, ye = _front(NedPose.from_arrays(lm[:3], lm[3:]), cfg.mission.predock_distance_m)
-            rows.append(_pose_error(pose[None, :], pe, ye)[0])
-        ee = np.mean(rows, axis=0)
-        pre_err_est = {"north_m": ee[0], "east_m": ee[1], "down_m": ee[2], "yaw_rad": ee[3]}
+        if win.any():
+            p_true, yaw_true = _front(true_panel, cfg.mission.predock_distance_m)
+            e = _pose_error(a["true_pose"][win], p_true, yaw_true).mean(axis=0)
+            pre_err = dict(
+                zip(("north_m", "east_m", "down_m", "yaw_rad"), map(float, e), strict=True)
+            )
     ok = np.all(np.isfinite(a["est_pose"][:, :3]), axis=1) & np.all(
         np.isfinite(a["true_pose"][:, :3]), axis=1
     )
-    rmse = float(
-        np.sqrt(np.mean(np.sum((a["est_pose"][ok, :3] - a["true_pose"][ok, :3]) ** 2, axis=1)))
+    rmse = (
+        float(
+            np.sqrt(np.mean(np.sum((a["est_pose"][ok, :3] - a["true_pose"][ok, :3]) ** 2, axis=1)))
+        )
+        if ok.any()
+        else math.nan
     )
     seated_now = bool(sim.contact_report().all_seated)
     seated_series = np.asarray(result.recorder.seated, dtype=bool)
     phases = np.asarray(result.recorder.phase)
     hold_mask = phases == Phase.DOCKED.value
     seated_at_declare = None
-    if docked_s is not None and len(seated_series) == len(t):
+    if docked_s is not None and len(seated_series) == len(t) and len(t):
         k = int(np.searchsorted(t, docked_s))
         seated_at_declare = bool(seated_series[min(k, len(t) - 1)])
     declared = docked_s is not None
@@ -152,9 +190,7 @@ def evaluate(cfg: Config, result: RunResult, sim: Simulator, controller: object)
         declared
         and (seated_at_declare is False or (result.outcome is Outcome.DOCKED and not seated_now))
     )
-    fb = getattr(controller, "fallback_fraction", 0.0)
     out.update(
-        outcome=result.outcome.value,
         docked=seated_now,
         false_docked=false_docked,
         seated_at_declare=seated_at_declare,
@@ -163,30 +199,11 @@ def evaluate(cfg: Config, result: RunResult, sim: Simulator, controller: object)
             if hold_mask.any() and len(seated_series) == len(t)
             else None
         ),
-        time_to_dock_s=(docked_s - start_s) if docked_s is not None else None,
-        phase2_time_s=(docked_s - phase2_s)
-        if docked_s is not None and phase2_s is not None
-        else None,
         prewaypoint_error=pre_err,
-        prewaypoint_error_estimated=pre_err_est,
         localization_rmse_m=rmse,
-        controller=getattr(controller, "name", "?"),
-        mpc_fallback_fraction=float(fb() if callable(fb) else fb),
-        recoveries=0,
         collisions=int(sim.contact_report().collision_events),
-        detections=result.detections,
-        frames=result.frames,
-        end_s=result.end_s,
-        phase_changes=[{"t_s": ts, "phase": ph, "reason": r} for ts, ph, r in st_changes],
     )
     return out
-
-
-def _front(panel: NedPose, distance_m: float) -> tuple[np.ndarray, float]:
-    from iauv_toolbox.mission.docking import pose_in_front_of
-
-    p, yaw = pose_in_front_of(panel, distance_m)
-    return p, yaw
 
 
 def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None) -> dict[str, Any]:
@@ -198,11 +215,13 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
     try:
         sim.reset(start)
         true_panel = sim.true_panel_pose()
-        rough = (
-            opts.rough_panel
-            if opts.rough_panel is not None
-            else rough_panel_fix(cfg, true_panel, rng)
-        )
+        operator_fix = operator_panel_fix(cfg)
+        if opts.rough_panel is not None:
+            rough, rough_source = opts.rough_panel, "options"
+        elif operator_fix is not None:
+            rough, rough_source = operator_fix, "operator"
+        else:
+            rough, rough_source = rough_panel_fix(cfg, true_panel, rng), "seeded_error"
         holder: dict[str, Any] = {}
         vehicle = FaultyVehicle(
             sim,
@@ -250,56 +269,28 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
         )
         holder["runner"] = runner
         result = runner.run(rough)
-        report = evaluate(cfg, result, sim, runner.controller)
+        report = evaluate(cfg, result, sim, runner.controller, runner=runner, vehicle=vehicle)
         report.update(
             seed=opts.seed,
             perturbation=bool(sim.perturbation_enabled),
-            recoveries=runner.mission.status.recoveries,
-            jams=runner.mission.status.jams,
-            search_waypoints=runner.mission.status.search_waypoints,
-            start_pose={
-                "north_m": start.north_m,
-                "east_m": start.east_m,
-                "down_m": start.down_m,
-                "yaw_rad": start.yaw_rad,
-            },
-            rough_panel={
-                "north_m": rough.north_m,
-                "east_m": rough.east_m,
-                "down_m": rough.down_m,
-                "yaw_rad": rough.yaw_rad,
-            },
-            true_panel={
-                "north_m": true_panel.north_m,
-                "east_m": true_panel.east_m,
-                "down_m": true_panel.down_m,
-                "yaw_rad": true_panel.yaw_rad,
-            },
+            start_pose=pose_dict(start),
+            rough_panel_source=rough_source,
+            true_panel=pose_dict(true_panel),
             faults={
                 "camera_frames_blacked_out": vehicle.blacked_out_frames,
                 "dvl_readings_dropped": vehicle.dropped_dvl,
                 "false_detections_injected": runner.detector.injected,
             },
             hold_worst_retraction_m=max(hold_retraction) if hold_retraction else None,
-            estimator=_estimator_stats(runner.estimator),
             wall_time_s=time.perf_counter() - wall0,
         )
         if out_dir is not None:
             write_outputs(cfg, report, result, out_dir, runner)
+        if result.stop is not None and opts.raise_on_stop:
+            _raise_stop(report)
         return report
     finally:
         sim.close()
-
-
-def _estimator_stats(est: object) -> dict[str, Any]:
-    stats = getattr(est, "stats", None)
-    if stats is None:
-        return {}
-    if hasattr(stats, "as_dict"):
-        return dict(stats.as_dict())
-    if isinstance(stats, dict):
-        return {k: (v if isinstance(v, int | float | str) else str(v)) for k, v in stats.items()}
-    return {"summary": str(stats)}
 
 
 def write_outputs(
@@ -328,20 +319,9 @@ def write_outputs(
         cv2.imwrite(str(out / "camera_keypoints.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
 
 
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
-
-
 __all__ = [
     "TrialOptions",
+    "TrialStopped",
     "evaluate",
     "pose_in_front",
     "rough_panel_fix",

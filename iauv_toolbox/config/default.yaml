@@ -991,6 +991,10 @@ mission:
     depth_error_m: 0.3
     # Rough panel heading error, drawn uniformly in +-this [deg].
     yaw_error_deg: 30.0
+  # The operator's rough panel fix (north_m, east_m, down_m, yaw_deg), as ``iauv dock
+  # --panel-fix`` sets it; null = none given (a simulated trial then uses the true pose plus
+  # the ``rough_fix`` error).
+  panel_fix: null
   search:
     # Distances of the search viewpoints from the rough target position, far to near: each
     # bearing is tried at every distance before the next bearing (turbid water hides the panel
@@ -1122,3 +1126,147 @@ runtime:
       position_error_m: 1.0
       # Size of their yaw error [deg] (random sign).
       yaw_error_deg: 20.0
+    software:
+      # The controller raises RuntimeError at its first step this long after the mission
+      # started (vehicle clock); null = never. Exercises the safe stop: thrusters neutral first [s].
+      controller_raises_after_s: null
+# The vehicle's boards over MAVLink (``iauv dock --vehicle mavlink``, ``iauv boards``).
+mavlink:
+  # pymavlink connection string of the companion (``iauv dock --connect`` overrides) [-].
+  connect: udpin:127.0.0.1:14550
+  # System id of the vehicle's boards [-].
+  vehicle_system_id: 1
+  # System id the companion sends as (ArduSub takes RC overrides only from its GCS system id,
+  # SYSID_MYGCS, 255 by default) [-].
+  companion_system_id: 255
+  # Component id of the companion (191 = MAV_COMP_ID_ONBOARD_COMPUTER) [-].
+  companion_component_id: 191
+  # The ground-station system id the "ardusub" board profile accepts RC overrides from [-].
+  gcs_system_id: 255
+  # The boards and what each sends; exactly one drives the thrusters.
+  boards:
+    - name: thrusters
+      component_id: 1
+      sends: [ATTITUDE, SCALED_PRESSURE2]
+      thrusters: true
+    - name: sensors
+      component_id: 158
+      sends: [VISION_POSITION_DELTA, GPS_RAW_INT, GPS_INPUT, CAMERA_IMAGE_CAPTURED]
+      thrusters: false
+  # How thrust is commanded: PWM on ArduSub-style pass-through outputs, or normalised
+  # controls (-1..1, PX4-style) [-].
+  actuator_message: RC_CHANNELS_OVERRIDE
+  # One entry per thruster, in ``vehicle.thrusters`` order.
+  channels:
+    - channel: 1
+      reversed: false
+    - channel: 2
+      reversed: false
+    - channel: 3
+      reversed: false
+    - channel: 4
+      reversed: false
+    - channel: 5
+      reversed: false
+  # PWM range of RC_CHANNELS_OVERRIDE outputs.
+  pwm:
+    # Pulse width of zero thrust [µs].
+    neutral_us: 1500
+    # Pulse width of full reverse (setpoint -1) [µs]; nothing below it is ever sent.
+    min_us: 1100
+    # Pulse width of full forward (setpoint +1) [µs]; nothing above it is ever sent.
+    max_us: 1900
+  # "realtime": both sides run on their own clocks. "lockstep": the boards' simulated time
+  # advances one ``lockstep_step_s`` per actuator command, so a run is deterministic and
+  # independent of machine load (every timeout then counts simulated time) [-].
+  timing: realtime
+  # Simulated time the boards advance per actuator command in lockstep (= the control
+  # period, 1 / control.rate_hz) [s].
+  lockstep_step_s: 0.05
+  # Lockstep: resend the command when the step's closing SYSTEM_TIME has not come back after
+  # this long (wall) [s].
+  lockstep_resend_s: 0.25
+  # Rate of the companion's (and the boards') HEARTBEAT [Hz].
+  heartbeat_hz: 1.0
+  # A board whose heartbeat has not been heard this long is lost (3 missed 1 Hz beats) [s].
+  board_heartbeat_timeout_s: 3.0
+  # Wait this long (wall) for every board's first heartbeat and for arming before giving up [s].
+  link_timeout_s: 10.0
+  # TIMESYNC exchanges per second per board for the clock offset (0 = off) [Hz].
+  timesync_hz: 1.0
+  # A board clock that steps back by more than this is taken as a reboot [s].
+  reboot_jump_s: 1.0
+  # Stale limits of the sensors the mission cannot fly without.
+  sensor_stale:
+    # Attitude (AHRS, 20 Hz): the mission cannot fly without it [s].
+    attitude_s: 0.5
+    # Depth (10 Hz) [s].
+    depth_s: 1.5
+  # Water density for depth from pressure: 997 fresh (the tank), 1025 sea [kg/m^3].
+  water_density_kg_m3: 997.0
+  # Surface pressure subtracted from SCALED_PRESSURE2's absolute pressure [hPa].
+  atmospheric_pressure_hpa: 1013.25
+  # Latitude of the tank frame's origin (its north-west corner at the surface) for GPS
+  # and USBL fixes sent as latitude / longitude [deg].
+  origin_lat_deg: 41.9869
+  # Longitude of that origin [deg].
+  origin_lon_deg: 2.7906
+  # Bounds of physically plausible readings.
+  plausible:
+    # Deepest plausible depth (pressure below vacuum or above this is rejected) [m].
+    max_depth_m: 1000.0
+    # Shallowest plausible depth (a sensor in air reads about 0) [m].
+    min_depth_m: -2.0
+    # Fastest plausible DVL speed (the vehicle does 0.5 m/s) [m/s].
+    max_speed_m_s: 5.0
+    # Fastest plausible body angular rate [rad/s].
+    max_rate_rad_s: 5.0
+    # A stamp this far ahead of the companion's clock (once mapped) is rejected [s].
+    max_future_s: 0.5
+    # Largest plausible distance of a GPS / USBL fix from the tank frame's origin [m].
+    max_position_m: 10000.0
+  # The camera stream.
+  camera:
+    # Read camera frames [-].
+    enabled: true
+    # A stream URL OpenCV's FFmpeg back end opens, or a device index ("0") [-].
+    source: http://127.0.0.1:8554/camera.mjpg
+    # Where a frame's capture time comes from: "embedded" reads the time-code strip the board
+    # emulator burns in below each image (board clock); "receipt" takes the time the frame was
+    # read minus ``receipt_latency_s`` (a real camera) [-].
+    stamp: embedded
+    # Exposure-to-read latency assumed with ``stamp: receipt`` [s].
+    receipt_latency_s: 0.05
+    # A frame older than this when the loop takes it is dropped and counted, not detected [s].
+    max_frame_age_s: 0.5
+    # Lockstep only: how long (wall) to wait for an announced frame to arrive on the stream
+    # before giving up on it (counted) [s].
+    lockstep_wait_s: 3.0
+    # A stream that fails is re-opened after this [s].
+    reconnect_s: 1.0
+  # The board emulator (``iauv boards``).
+  emulator:
+    # pymavlink connection string the boards send from (the port companions listen on) [-].
+    connect: udpout:127.0.0.1:14550
+    # "ardusub" accepts RC_CHANNELS_OVERRIDE only from ``mavlink.gcs_system_id`` and only
+    # when armed, as ArduSub does [-].
+    profile: plain
+    # Failsafe: no actuator command for this long -> thrusters neutral (lockstep: simulated
+    # time) [s].
+    command_timeout_s: 1.0
+    # Failsafe: companion heartbeat not heard for this long -> thrusters neutral and disarmed
+    # (latched until re-armed) (lockstep: simulated time) [s].
+    companion_heartbeat_timeout_s: 3.0
+    # Address the MJPEG camera stream is served on (loopback) [-].
+    video_host: 127.0.0.1
+    # Port of the MJPEG camera stream (0 = any free port) [-].
+    video_port: 8554
+    # JPEG quality of the served frames [-].
+    jpeg_quality: 90
+    # Lockstep: with no command for this long (wall), the boards resend the last step's
+    # closing SYSTEM_TIME so a lost packet cannot deadlock the two sides [s].
+    lockstep_idle_resend_s: 0.3
+    # Give up (exit 2) when no companion heartbeat arrives for this long after start (wall) [s].
+    wait_for_companion_s: 60.0
+    # End the emulation after this much simulated time [s].
+    max_sim_s: 900.0

@@ -39,6 +39,22 @@ class RoughFixConfig(StrictModel):
     """Rough panel heading error, drawn uniformly in +-this [deg]."""
 
 
+class PanelFixConfig(StrictModel):
+    """A rough panel fix given by the operator (chart, acoustic fix): where phase 1 flies to.
+
+    World NED, from the tank's (or site's) origin, like ``panel.pose``.
+    """
+
+    north_m: float
+    """Target centre, north [m]."""
+    east_m: float
+    """Target centre, east [m]."""
+    down_m: float = Field(ge=0)
+    """Target centre, depth [m]."""
+    yaw_deg: float = Field(ge=-180.0, le=180.0)
+    """Docking heading: the yaw a docked vehicle would have [deg]."""
+
+
 class SearchConfig(StrictModel):
     """Phase 1 waypoints around the rough panel position, until the detector maps the panel."""
 
@@ -106,6 +122,10 @@ class MissionConfig(StrictModel):
     """Docking mission (paper §6)."""
 
     rough_fix: RoughFixConfig = RoughFixConfig()
+    panel_fix: PanelFixConfig | None = None
+    """The operator's rough panel fix (north_m, east_m, down_m, yaw_deg), as ``iauv dock
+    --panel-fix`` sets it; null = none given (a simulated trial then uses the true pose plus
+    the ``rough_fix`` error)."""
     search: SearchConfig = SearchConfig()
     tolerances: TolerancesConfig = TolerancesConfig()
     dock_detection: DockDetectionConfig = DockDetectionConfig()

@@ -13,6 +13,7 @@ from pydantic import BaseModel, ValidationError, model_validator
 from .base import StrictModel
 from .control import ControlConfig
 from .estimation import EstimationConfig
+from .mavlink import MavlinkConfig
 from .mission import MissionConfig
 from .perception import PerceptionConfig
 from .runtime import RuntimeConfig
@@ -51,6 +52,23 @@ class Config(StrictModel):
     """The docking mission."""
     runtime: RuntimeConfig = RuntimeConfig()
     """Loop rates and simulated trial starts."""
+    mavlink: MavlinkConfig = MavlinkConfig()
+    """The vehicle's boards over MAVLink (``iauv dock --vehicle mavlink``, ``iauv boards``)."""
+
+    @model_validator(mode="after")
+    def _mavlink_matches_vehicle(self) -> Config:
+        n_thr, n_ch = len(self.vehicle.thrusters), len(self.mavlink.channels)
+        if n_thr != n_ch:
+            raise ValueError(
+                f"mavlink.channels has {n_ch} entries, vehicle.thrusters {n_thr}: one per thruster"
+            )
+        ratio = 1.0 / (self.control.rate_hz * self.mavlink.lockstep_step_s)
+        if abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(
+                "the control period (1 / control.rate_hz) must be a whole number of "
+                f"mavlink.lockstep_step_s ({self.mavlink.lockstep_step_s} s)"
+            )
+        return self
 
     @model_validator(mode="after")
     def _layout(self) -> Config:

@@ -57,6 +57,14 @@ class FalseDetectionConfig(StrictModel):
     """Size of their yaw error [deg] (random sign)."""
 
 
+class SoftwareFaultConfig(StrictModel):
+    """A bug in the on-board software: the controller raises at a given mission time."""
+
+    controller_raises_after_s: float | None = Field(None, ge=0)
+    """The controller raises RuntimeError at its first step this long after the mission
+    started (vehicle clock); null = never. Exercises the safe stop: thrusters neutral first [s]."""
+
+
 class FaultsConfig(StrictModel):
     """Faults injected between the vehicle and the algorithms (seeded)."""
 
@@ -66,6 +74,7 @@ class FaultsConfig(StrictModel):
     camera_blackout: CameraBlackoutConfig = CameraBlackoutConfig()
     dvl_dropout: DvlDropoutConfig = DvlDropoutConfig()
     false_detections: FalseDetectionConfig = FalseDetectionConfig()
+    software: SoftwareFaultConfig = SoftwareFaultConfig()
 
 
 class RuntimeConfig(StrictModel):

@@ -33,6 +33,12 @@ class Outcome(StrEnum):
     TIMEOUT = "TIMEOUT"  # mission time limit
     ESTIMATOR_FAILURE = "ESTIMATOR_FAILURE"  # EKF never initialised or attitude went stale
     COLLISION = "COLLISION"  # the back end reported a hull collision (safety stop)
+    # the vehicle reported itself unfit to fly (a board's heartbeat lost, attitude or depth
+    # stale, thrusters disarmed): thrusters neutral, mission over
+    LINK_LOST = "LINK_LOST"
+    # the run was stopped from outside the mission: an exception in the stack, Ctrl-C or
+    # SIGTERM; thrusters neutral first, the details in the run's ``stop`` record
+    STOPPED = "STOPPED"
 
 
 @dataclass(frozen=True)

@@ -7,6 +7,7 @@ configured controller back end, the allocator and LOS guidance into a :class:`Mi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from ..config import Config
@@ -17,7 +18,7 @@ from ..interfaces.controller import Request, WaypointRequest
 from ..interfaces.vehicle import VehicleInterface
 from ..mission.outcomes import LosGoal
 from ..perception.orb_detector import PanelDetector
-from ..types import VehicleState
+from ..types import NedPose, VehicleState
 from .loop import CollisionSource, MissionRunner, TruthSource
 
 
@@ -33,6 +34,15 @@ def make_los_law(cfg: Config) -> Callable[[VehicleState, LosGoal], Request]:
     return law
 
 
+def operator_panel_fix(cfg: Config) -> NedPose | None:
+    """The operator's rough panel fix (``mission.panel_fix``) as a pose, yaw in radians; None
+    when the configuration gives none."""
+    f = cfg.mission.panel_fix
+    if f is None:
+        return None
+    return NedPose(f.north_m, f.east_m, f.down_m, 0.0, 0.0, math.radians(f.yaw_deg))
+
+
 def build_runner(
     cfg: Config,
     vehicle: VehicleInterface,
@@ -42,12 +52,18 @@ def build_runner(
 ) -> MissionRunner:
     """A :class:`MissionRunner` with the stack the configuration asks for."""
     allocator = make_allocator(cfg)
+    controller = make_controller(cfg, allocator)
+    fault_after = cfg.runtime.faults.software.controller_raises_after_s
+    if fault_after is not None:
+        from .faults import FaultyController
+
+        controller = FaultyController(controller, fault_after)  # type: ignore[assignment]
     return MissionRunner(
         cfg,
         vehicle,
         estimator=EkfSlam.from_config(cfg),
         detector=PanelDetector.from_config(cfg),
-        controller=make_controller(cfg, allocator),
+        controller=controller,
         allocator=allocator,
         los=make_los_law(cfg),
         truth=truth,

@@ -10,6 +10,7 @@ cannot tell an injected fault from a real one.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from ..config.runtime import FaultsConfig
 from ..geometry.rotations import rpy_to_matrix
 from ..interfaces.detection import PanelDetection
 from ..interfaces.measurements import CameraFrame, DvlMeasurement, Measurement, ThrusterCommand
-from ..interfaces.vehicle import VehicleInterface
+from ..interfaces.vehicle import VehicleHealth, VehicleInterface
 
 
 class FaultyVehicle:
@@ -49,6 +50,15 @@ class FaultyVehicle:
 
     def command(self, cmd: ThrusterCommand) -> None:
         self.inner.command(cmd)
+
+    def neutral(self) -> None:
+        self.inner.neutral()
+
+    def health(self) -> VehicleHealth:
+        return self.inner.health()
+
+    def diagnostics(self) -> dict[str, Any]:
+        return self.inner.diagnostics()
 
     def close(self) -> None:
         self.inner.close()
@@ -123,3 +133,33 @@ class FaultyDetector:
             inliers=det.inliers if det is not None else 50,
             reprojection_error_px=1.0,
         )
+
+
+class FaultyController:
+    """A controller that raises once the configured mission time has passed (a software bug).
+
+    Wraps any :class:`~iauv_toolbox.interfaces.controller.Controller`; everything else is the
+    inner controller's.
+    """
+
+    def __init__(self, inner: Any, raises_after_s: float) -> None:
+        self.inner = inner
+        self.raises_after_s = float(raises_after_s)
+        self._t0: float | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    def step(self, state: Any, request: Any) -> Any:
+        t = float(state.stamp_s)
+        if self._t0 is None:
+            self._t0 = t
+        if t - self._t0 >= self.raises_after_s:
+            raise RuntimeError(
+                f"injected software fault: the controller raises {self.raises_after_s:g} s "
+                "into the mission (runtime.faults.software)"
+            )
+        return self.inner.step(state, request)
