@@ -1,0 +1,155 @@
+"""One pymavlink connection: MAVLink 2, who sends, counters and a telemetry log.
+
+A :class:`Link` is used from one thread at a time for receiving; :meth:`Link.send` is
+thread-safe. Corrupted bytes never raise: pymavlink returns them as ``BAD_DATA`` (bad CRC,
+bad prefix, bad signature, REFERENCE §5), which the link counts and drops. Every frame sent
+and received is appended to the optional ``.tlog`` (an 8-byte big-endian microsecond time
+followed by the raw frame: what ``mavlogdump.py`` reads).
+"""
+
+from __future__ import annotations
+
+import struct
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from .mavlink import mavutil
+
+
+class LinkError(RuntimeError):
+    """The connection string cannot be opened (one line, names the string)."""
+
+
+class Link:
+    """A MAVLink 2 endpoint.
+
+    Parameters
+    ----------
+    url : str
+        pymavlink connection string (``udpin:127.0.0.1:14550``, ``udpout:...``, a serial port).
+    system_id, component_id : int
+        Who this end is (its messages carry these unless :meth:`send` names another component).
+    tlog : path, optional
+        Append every frame sent and received to this telemetry log.
+    """
+
+    def __init__(
+        self, url: str, system_id: int, component_id: int, tlog: str | Path | None = None
+    ) -> None:
+        self.url = url
+        self.system_id = int(system_id)
+        self.component_id = int(component_id)
+        try:
+            self.conn: Any = mavutil.mavlink_connection(
+                url,
+                source_system=self.system_id,
+                source_component=self.component_id,
+                dialect="ardupilotmega",
+                autoreconnect=True,
+            )
+        except (OSError, ValueError) as err:
+            raise LinkError(f"cannot open MAVLink connection {url!r}: {err}") from None
+        self.conn.robust_parsing = True
+        self._lock = threading.Lock()
+        self.sent: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.bad_data = 0
+        self.send_errors = 0
+        self._tlog: BinaryIO | None = None
+        if tlog is not None:
+            p = Path(tlog)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            self._tlog = open(p, "ab")  # noqa: SIM115 - closed in close()
+        self._closed = False
+
+    # ------------------------------------------------------------------ sending
+    def send(self, msg: Any, component_id: int | None = None) -> None:
+        """Pack and send ``msg`` (built with any ``MAVLink`` encoder) as ``component_id``.
+
+        Never raises on a socket error (a peer that has gone away): the error is counted.
+        """
+        if self._closed:
+            return
+        mav = self.conn.mav
+        with self._lock:
+            saved = mav.srcComponent
+            if component_id is not None:
+                mav.srcComponent = int(component_id)
+            try:
+                mav.send(msg)
+                self.sent[msg.get_type()] += 1
+                self._log(msg)
+            except OSError:
+                self.send_errors += 1
+            finally:
+                mav.srcComponent = saved
+
+    # ------------------------------------------------------------------ receiving
+    def poll(self) -> list[Any]:
+        """Every message waiting now (never blocks); ``BAD_DATA`` counted and dropped."""
+        out: list[Any] = []
+        if self._closed:
+            return out
+        while True:
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError, struct.error, IndexError):
+                self.bad_data += 1
+                continue
+            if msg is None:
+                return out
+            t = msg.get_type()
+            if t == "BAD_DATA":
+                self.bad_data += 1
+                continue
+            self.received[t] += 1
+            self._log(msg)
+            out.append(msg)
+
+    def wait(self, timeout_s: float) -> list[Any]:
+        """Block up to ``timeout_s`` (wall) for traffic, then return what is waiting."""
+        msgs = self.poll()
+        if msgs or timeout_s <= 0 or self._closed:
+            return msgs
+        try:
+            self.conn.select(timeout_s)
+        except (OSError, ValueError):
+            time.sleep(min(timeout_s, 0.01))
+        return self.poll()
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _log(self, msg: Any) -> None:
+        if self._tlog is None:
+            return
+        buf = msg.get_msgbuf()
+        if buf:
+            self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(buf))
+
+    def counters(self) -> dict[str, Any]:
+        """Messages sent and received by type, corrupted frames and send errors."""
+        return {
+            "sent": dict(self.sent),
+            "received": dict(self.received),
+            "bad_data": self.bad_data,
+            "send_errors": self.send_errors,
+            "receive_errors": int(getattr(self.conn.mav, "total_receive_errors", 0)),
+        }
+
+    def close(self) -> None:
+        """Close the socket and the telemetry log; safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+        if self._tlog is not None:
+            self._tlog.close()
+            self._tlog = None
+
+
+__all__ = ["Link", "LinkError"]
