@@ -1,0 +1,1 @@
+"""The board emulator: the simulator playing the vehicle's boards on loopback."""
