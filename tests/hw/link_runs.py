@@ -1,0 +1,162 @@
+"""Run the board emulator and the companion as two processes over loopback UDP.
+
+Shared by the tests that dock across the link: ``iauv boards`` plays the vehicle's boards
+(the MuJoCo simulator behind MAVLink and an MJPEG camera stream), ``iauv dock --vehicle
+mavlink`` is the companion. Nothing is mocked: real pymavlink endpoints, real sockets, real
+processes, real rendered frames through OpenCV's VideoCapture.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from iauv_toolbox.config import Config, load_config
+from iauv_toolbox.geometry.layout import pose_in_front
+from iauv_toolbox.types import NedPose
+
+IAUV = [sys.executable, "-m", "iauv_toolbox.cli"]
+
+
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    """A loopback port nobody is bound to right now."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def short_start(cfg: Config, seed: int) -> tuple[NedPose, NedPose]:
+    """A seeded start 3.5 m in front of the panel (offset, turned) and a rough fix 0.3 m off:
+    a short mission (panel seen at once, phase 2 only) that still exercises every phase."""
+    rng = np.random.default_rng(10_000 + seed)
+    p, yaw = pose_in_front(cfg.panel, 3.5)
+    lat = rng.uniform(-0.4, 0.4)
+    start = NedPose(
+        float(p[0] - lat * math.sin(yaw)),
+        float(p[1] + lat * math.cos(yaw)),
+        float(p[2] + rng.uniform(-0.2, 0.2)),
+        0.0,
+        0.0,
+        float(yaw + math.radians(rng.uniform(-15, 15))),
+    )
+    tp = cfg.panel.pose
+    ang = rng.uniform(-math.pi, math.pi)
+    rough = NedPose(
+        tp.north_m + 0.3 * math.cos(ang),
+        tp.east_m + 0.3 * math.sin(ang),
+        tp.down_m,
+        0.0,
+        0.0,
+        math.radians(tp.yaw_deg + rng.uniform(-5, 5)),
+    )
+    return start, rough
+
+
+def pose_args(p: NedPose) -> list[str]:
+    return [
+        f"{p.north_m:.6f}",
+        f"{p.east_m:.6f}",
+        f"{p.down_m:.6f}",
+        f"{math.degrees(p.yaw_rad):.6f}",
+    ]
+
+
+@dataclass
+class LinkRun:
+    """What one run across the link left behind."""
+
+    dock_rc: int
+    boards_rc: int
+    dock: dict[str, Any]
+    boards: dict[str, Any]
+    dock_stderr: str
+    boards_stderr: str
+
+
+def write_overlay(path: Path, overlay: dict[str, Any]) -> Path:
+    path.write_text(yaml.safe_dump(overlay))
+    load_config(path)  # fail early, in the test, on a bad overlay
+    return path
+
+
+def run_over_link(
+    tmp: Path,
+    seed: int,
+    overlay: dict[str, Any],
+    start: NedPose | None,
+    rough: NedPose,
+    boards_args: list[str] | None = None,
+    dock_args: list[str] | None = None,
+    timeout_s: float = 400.0,
+    on_running: Any = None,
+    linger_s: float = 2.0,
+) -> LinkRun:
+    """``iauv boards`` and ``iauv dock --vehicle mavlink`` side by side; both reports."""
+    udp, video = free_port(), free_port(socket.SOCK_STREAM)
+    ov = json.loads(json.dumps(overlay))
+    ov.setdefault("mavlink", {}).setdefault("camera", {})["source"] = (
+        f"http://127.0.0.1:{video}/camera.mjpg"
+    )
+    cfg_path = write_overlay(tmp / "link.yaml", ov)
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
+    b_cmd = IAUV + [
+        "boards", "--config", str(cfg_path), "--seed", str(seed),
+        "--connect", f"udpout:127.0.0.1:{udp}", "--video-port", str(video),
+        "--out", str(tmp / "boards"), "--exit-after-companion-lost-s", str(linger_s),
+    ]  # fmt: skip
+    if start is not None:
+        b_cmd += ["--start", *pose_args(start)]
+    b_cmd += boards_args or []
+    d_cmd = IAUV + [
+        "dock", "--vehicle", "mavlink", "--config", str(cfg_path),
+        "--connect", f"udpin:127.0.0.1:{udp}", "--panel-fix", *pose_args(rough),
+        "--out", str(tmp / "dock"),
+    ]  # fmt: skip
+    d_cmd += dock_args or []
+    with open(tmp / "boards.err", "w") as be, open(tmp / "dock.err", "w") as de:
+        boards = subprocess.Popen(b_cmd, env=env, stdout=subprocess.DEVNULL, stderr=be)
+        dock = subprocess.Popen(d_cmd, env=env, stdout=subprocess.DEVNULL, stderr=de)
+        try:
+            if on_running is not None:
+                on_running(boards, dock)
+            dock_rc = dock.wait(timeout=timeout_s)
+            boards_rc = boards.wait(timeout=60)
+        finally:
+            for p in (dock, boards):
+                if p.poll() is None:
+                    p.send_signal(signal.SIGTERM)
+                    try:
+                        p.wait(timeout=20)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+    rd, rb = tmp / "dock" / "report.json", tmp / "boards" / "report.json"
+    return LinkRun(
+        dock_rc,
+        boards_rc,
+        json.loads(rd.read_text()) if rd.exists() else {},
+        json.loads(rb.read_text()) if rb.exists() else {},
+        (tmp / "dock.err").read_text(),
+        (tmp / "boards.err").read_text(),
+    )
+
+
+def wait_until(pred: Any, timeout_s: float, poll_s: float = 0.05) -> bool:
+    """Poll ``pred()`` until it is true or ``timeout_s`` (wall) passes."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(poll_s)
+    return bool(pred())
