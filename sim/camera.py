@@ -25,6 +25,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
+from iauv_toolbox.config.plant import CameraPlantConfig  # noqa: E402
 from iauv_toolbox.config.root import Config  # noqa: E402
 from iauv_toolbox.config.vehicle import CameraConfig  # noqa: E402
 from iauv_toolbox.config.water import WaterOpticsConfig  # noqa: E402
@@ -36,6 +37,7 @@ from iauv_toolbox.geometry.camera import (  # noqa: E402
 from iauv_toolbox.interfaces.measurements import CameraFrame  # noqa: E402
 
 from .frames import frd_to_mj, matrix_to_quat, rot_ned_to_mj  # noqa: E402
+from .plant import distortion_remap, intrinsics_deviate, real_camera  # noqa: E402
 
 FloatArray = NDArray[np.float64]
 
@@ -152,6 +154,12 @@ class CameraRenderer:
         Source of pixel noise; ``None`` seeds one with 0 (deterministic).
     camera_name : str
         The MuJoCo camera to render.
+    plant : CameraPlantConfig, optional
+        How the real camera differs from the calibration ``vehicle.camera`` (``sim.plant.camera``):
+        the image is rendered from the real mount and, with intrinsic errors, rendered as a
+        wider pinhole and resampled (``cv2.remap``) into the real camera's image (focal length,
+        principal point, radial distortion). Frames still carry the calibrated K and mount, as
+        a detector given an imperfect calibration has them. None = the calibration is exact.
 
     Notes
     -----
@@ -165,8 +173,8 @@ class CameraRenderer:
 
     The renderer owns the camera's intrinsics and mount: before every frame it writes ``fovy``
     and, when the camera sits on the ``vehicle`` body, its position and orientation from the
-    configuration into the model, so the image always matches ``CameraFrame.K`` and
-    ``R_body_camera``. It also sets the model's clipping and fog distances
+    configuration into the model, so the image matches ``CameraFrame.K`` and
+    ``R_body_camera`` exactly unless ``plant`` says the calibration is off. It also sets the model's clipping and fog distances
     (:meth:`set_optics`; MuJoCo scales those by the model extent).
     """
 
@@ -176,8 +184,10 @@ class CameraRenderer:
         cfg: Config,
         rng: np.random.Generator | None = None,
         camera_name: str = CAMERA_NAME,
+        plant: CameraPlantConfig | None = None,
     ) -> None:
         cam = cfg.vehicle.camera
+        cp = plant if plant is not None else CameraPlantConfig()
         o = cfg.sim.optics
         self._optics = o
         self._model = model
@@ -193,7 +203,20 @@ class CameraRenderer:
                 f"({cam.width_px} x {cam.height_px}): set <visual><global offwidth offheight>"
             )
         self._cam_id = int(cam_id)
-        self._mount = camera_mount_mj(cam)
+        # the rendered camera is the real one: its mount, and (with intrinsic errors) a wider
+        # pinhole resampled into the real image by self._remap
+        real = real_camera(cam, cp)
+        self._remap: tuple[NDArray[np.float32], NDArray[np.float32]] | None = None
+        if intrinsics_deviate(cp):
+            hfov_r, map_x, map_y = distortion_remap(cam, cp)
+            real = real.model_copy(update={"hfov_deg": hfov_r})
+            # the image is worked on as read (rows bottom-up): flip the maps' rows to match
+            self._remap = (
+                np.ascontiguousarray(map_x[::-1]),
+                np.ascontiguousarray(np.float32(cam.height_px - 1) - map_y[::-1]),
+            )
+        self._mount = camera_mount_mj(real)
+        K_render = camera_matrix(real.hfov_deg, cam.width_px, cam.height_px)
         body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.cam_bodyid[cam_id]))
         self._on_vehicle = body == VEHICLE_BODY
         self._apply_mount()
@@ -203,7 +226,7 @@ class CameraRenderer:
         # OpenGL rows run bottom-up: the water model works on the buffers as read, with the
         # ray factor (and the noise bank) stored bottom-up too; only the 8-bit result is flipped
         self._ray_up = np.ascontiguousarray(
-            ray_length_factor(self.K, cam.width_px, cam.height_px)[::-1]
+            ray_length_factor(K_render, cam.width_px, cam.height_px)[::-1]
         )
         # the offscreen buffer's multisampling is fixed when the context is made
         model.vis.quality.offsamples = o.antialias_samples
@@ -332,12 +355,14 @@ class CameraRenderer:
     # -- public --------------------------------------------------------------------------------
 
     def render_range(self, data: mujoco.MjData) -> NDArray[np.float32]:
-        """Range from the camera centre to the surface seen by each pixel, (H, W) [m]."""
+        """Range from the camera centre to the surface seen by each pixel, (H, W) [m] (of the
+        rendered pinhole, before a plant's intrinsic resampling)."""
         self._render_pass(data, depth=True)
         return self._range_m()
 
     def render_geom_ids(self, data: mujoco.MjData) -> NDArray[np.int32]:
-        """Id of the geom seen by each pixel (-1 = none), (H, W): ground-truth labels."""
+        """Id of the geom seen by each pixel (-1 = none), (H, W): ground-truth labels (of the
+        rendered pinhole, before a plant's intrinsic resampling)."""
         self._render_pass(data, depth=False, segment=True)
         seg = self._rgb[::-1].astype(np.int32)
         segid = seg[:, :, 0] + seg[:, :, 1] * 256 + seg[:, :, 2] * 65536
@@ -359,6 +384,14 @@ class CameraRenderer:
             img = _water(self._rgb, self._transmission_up(), self._tables)
         else:
             img = self._rgb.astype(np.float32)
+        if self._remap is not None:  # the real camera's intrinsics (sim.plant.camera)
+            img = cv2.remap(
+                img,
+                self._remap[0],
+                self._remap[1],
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
         if o.pixel_noise_std > 0.0:
             i, j = self._rng.integers(0, self._pad, size=2)
             # rows pad - i ... of the flipped bank are rows i ... of the top-down one

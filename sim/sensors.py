@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from iauv_toolbox.config.plant import PlantConfig
 from iauv_toolbox.config.root import Config
 from iauv_toolbox.geometry.rotations import rpy_to_matrix, wrap_angle
 from iauv_toolbox.interfaces.measurements import (
@@ -33,6 +34,8 @@ from iauv_toolbox.interfaces.measurements import (
     UsblMeasurement,
 )
 from iauv_toolbox.types import BodyTwist, vector
+
+from .plant import dvl_misalignment, heading_bias_near_panel_rad
 
 FloatArray = NDArray[np.float64]
 
@@ -127,12 +130,22 @@ class _Scheduled:
 
 
 class Ahrs(_Scheduled):
-    """AHRS: attitude with white noise and a Gauss-Markov heading bias; rates with bias."""
+    """AHRS: attitude with white noise and a Gauss-Markov heading bias; rates with bias.
 
-    def __init__(self, cfg: Config, rng: np.random.Generator) -> None:
+    With ``plant.ahrs_heading_bias_near_panel_deg`` the heading also carries the steel
+    structure's disturbance, growing as the vehicle nears the target
+    (:func:`sim.plant.heading_bias_near_panel_rad`).
+    """
+
+    def __init__(
+        self, cfg: Config, rng: np.random.Generator, plant: PlantConfig | None = None
+    ) -> None:
         c = cfg.sensors.ahrs
         super().__init__(c.rate_hz, rng)
         self.cfg = c
+        self._plant = plant if plant is not None else PlantConfig()
+        pp = cfg.panel.pose
+        self._panel_ned = np.array([pp.north_m, pp.east_m, pp.down_m])
         self.heading_bias_rad = math.radians(c.heading_bias_std_deg) * float(rng.standard_normal())
         self.rate_bias_rad_s = math.radians(c.rate_bias_std_deg_s) * rng.standard_normal(3)
         self._last_t: float | None = None
@@ -156,6 +169,9 @@ class Ahrs(_Scheduled):
             [rp_std, rp_std, math.radians(c.heading_noise_std_deg)]
         )
         rpy = truth.rpy + noise + np.array([0.0, 0.0, self.heading_bias_rad])
+        if self._plant.ahrs_heading_bias_near_panel_deg != 0.0:
+            d = float(np.linalg.norm(truth.position_ned - self._panel_ned))
+            rpy[2] += heading_bias_near_panel_rad(self._plant, d)
         rpy[2] = float(wrap_angle(rpy[2]))
         rates = (
             truth.nu[3:]
@@ -170,12 +186,16 @@ class Dvl(_Scheduled):
 
     Bottom lock needs the mount's altitude over the tank floor within [min, max]; without it
     the reading is delivered with ``valid=False`` (and zero velocity), as real DVLs report.
+    A mounting misalignment (``plant.dvl_misalignment_rpy_deg``) rotates the measured velocity.
     """
 
-    def __init__(self, cfg: Config, rng: np.random.Generator) -> None:
+    def __init__(
+        self, cfg: Config, rng: np.random.Generator, plant: PlantConfig | None = None
+    ) -> None:
         c = cfg.sensors.dvl
         super().__init__(c.rate_hz, rng)
         self.cfg = c
+        self._R_mis = dvl_misalignment(plant) if plant is not None else None
         self.mount_m = np.asarray(cfg.vehicle.dvl_position_m, dtype=np.float64)
         self.floor_depth_m = float(cfg.tank.size_m[2])
         self.scale = 1.0 + c.scale_factor_std * float(rng.standard_normal())
@@ -190,6 +210,8 @@ class Dvl(_Scheduled):
         if not c.min_altitude_m <= altitude <= c.max_altitude_m:
             return DvlMeasurement(truth.stamp_s, np.zeros(3), valid=False, mount_m=self.mount_m)
         v = self.scale * dvl_mount_velocity(truth.nu, self.mount_m)  # v + omega x r
+        if self._R_mis is not None:
+            v = self._R_mis.T @ v  # in the DVL's own (misaligned) axes
         v = v + c.velocity_noise_std_m_s * rng.standard_normal(3)
         return DvlMeasurement(truth.stamp_s, v, valid=True, mount_m=self.mount_m)
 
@@ -273,17 +295,23 @@ class SensorSuite:
         ``cfg.tank.size_m`` (floor depth for DVL bottom lock).
     rng : numpy.random.Generator
         Parent generator; one child per sensor is spawned from it.
+    plant : PlantConfig, optional
+        The plant's sensor deviations (DVL misalignment, compass disturbance near the panel);
+        None = none.
     """
 
-    def __init__(self, cfg: Config, rng: np.random.Generator) -> None:
+    def __init__(
+        self, cfg: Config, rng: np.random.Generator, plant: PlantConfig | None = None
+    ) -> None:
         self.cfg = cfg
+        self.plant = plant
         self.reset(rng)
 
     def reset(self, rng: np.random.Generator) -> None:
         """Re-seed every sensor, redraw per-run biases and restart the schedules."""
         r_ahrs, r_dvl, r_depth, r_gps, r_usbl = rng.spawn(5)
-        self.ahrs = Ahrs(self.cfg, r_ahrs)
-        self.dvl = Dvl(self.cfg, r_dvl)
+        self.ahrs = Ahrs(self.cfg, r_ahrs, self.plant)
+        self.dvl = Dvl(self.cfg, r_dvl, self.plant)
         self.depth = DepthSensor(self.cfg, r_depth)
         self.gps = Gps(self.cfg, r_gps)
         self.usbl = Usbl(self.cfg, r_usbl) if self.cfg.sensors.usbl.enabled else None

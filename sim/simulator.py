@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -74,6 +75,7 @@ from .hydrodynamics import (  # noqa: E402
 from .mjcf import build_model_xml  # noqa: E402
 from .mjcf_vehicle import FREE_JOINT, VEHICLE_BODY  # noqa: E402
 from .perturbation import PerturbationThruster  # noqa: E402
+from .plant import plant_vehicle, thruster_gains  # noqa: E402
 from .sensors import SensorSuite, Truth  # noqa: E402
 from .thrusters import ThrusterBank  # noqa: E402
 from .water_current import WaterCurrent  # noqa: E402
@@ -131,8 +133,14 @@ class Simulator:
         self.perturbation_enabled = (
             cfg.sim.perturbation.enabled if perturbation is None else bool(perturbation)
         )
-        v = cfg.vehicle
-        self.model = mujoco.MjModel.from_xml_string(build_model_xml(cfg))
+        # the plant: the on-board model ``cfg.vehicle`` with the deviations of ``cfg.sim.plant``
+        # (the very same objects when there are none)
+        self.plant = cfg.sim.plant
+        v = plant_vehicle(cfg.vehicle, self.plant)
+        self.plant_vehicle = v
+        """The simulated vehicle's physical parameters (``cfg.vehicle`` when nominal)."""
+        self._plant_cfg = cfg if v is cfg.vehicle else cfg.model_copy(update={"vehicle": v})
+        self.model = mujoco.MjModel.from_xml_string(build_model_xml(self._plant_cfg))
         self.data = mujoco.MjData(self.model)
         m = self.model
         self._body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
@@ -166,7 +174,10 @@ class Simulator:
         self._d_quad_l = self._d_quad.tolist()
         self._r_cb_l = self._r_cb.tolist()
 
-        self.thrusters = ThrusterBank(v)
+        self.thrusters = ThrusterBank(v, gains=thruster_gains(self.plant, len(v.thrusters)))
+        # compute latency: a command takes effect this many physics steps after it is given
+        self._latency_steps = int(round(self.plant.compute_latency_s / self._dt))
+        self._cmd_queue: deque[tuple[int, FloatArray]] = deque()
         self._mat9 = np.zeros(9)
         self._zero6 = np.zeros(6)
         self._contact_bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -192,7 +203,9 @@ class Simulator:
         if self._renderer is None:
             from .camera import CameraRenderer
 
-            self._renderer = CameraRenderer(self.model, self.cfg, rng=self._camera_rng)
+            self._renderer = CameraRenderer(
+                self.model, self.cfg, rng=self._camera_rng, plant=self.plant.camera
+            )
         return self._renderer
 
     def _broadphase_setup(self) -> None:
@@ -287,13 +300,14 @@ class Simulator:
             self.perturbation = PerturbationThruster(
                 self.cfg.sim.perturbation,
                 self.cfg.panel,
-                self.cfg.vehicle,
+                self.plant_vehicle,
                 self._rho,
                 np.random.default_rng(s_pert),
             )
-        self._sensors = SensorSuite(self.cfg, np.random.default_rng(s_sensors))
+        self._sensors = SensorSuite(self.cfg, np.random.default_rng(s_sensors), plant=self.plant)
         self._contacts.reset()
         self.thrusters.reset()
+        self._cmd_queue.clear()
         d.ctrl[:] = 0.0
         self._external = np.zeros(6)
         self._external_l = [0.0] * 6
@@ -316,6 +330,11 @@ class Simulator:
     def command(self, cmd: ThrusterCommand) -> None:
         """Hold new thruster setpoints (in [-1, 1]) until the next command.
 
+        With ``sim.plant.compute_latency_s`` > 0 the setpoints reach the thrusters that much
+        simulated time after this call (rounded to the physics step): the time a companion
+        computer spends between the measurements of a tick and its command. Deterministic, so
+        runs stay reproducible.
+
         Raises
         ------
         TypeError
@@ -332,12 +351,16 @@ class Simulator:
         except ValueError:
             self.rejected_commands += 1
             raise
-        self.data.ctrl[:] = forces
+        if self._latency_steps == 0:
+            self.data.ctrl[:] = forces
+        else:
+            self._cmd_queue.append((self._step + self._latency_steps, forces))
 
     def neutral(self) -> None:
         """All thruster setpoints to zero at once (the produced forces then decay with the
         thrusters' lag); never raises."""
         self.thrusters.reset()
+        self._cmd_queue.clear()  # a safe stop is not delayed by the compute latency
         self.data.ctrl[:] = 0.0
 
     def health(self) -> VehicleHealth:
@@ -365,11 +388,16 @@ class Simulator:
                 f"advance(until_s={until_s}): the clock is already at {self.clock_s():.6f} s"
             )
         m, d, k = self.model, self.data, self._k
+        q = self._cmd_queue
         while self._step < target:
+            while q and q[0][0] <= self._step:
+                self.data.ctrl[:] = q.popleft()[1]  # a delayed command takes effect
             into = self._step % k
             if into == 0:
                 self._update_forces()
             n = min(k - into, target - self._step)
+            if q:
+                n = min(n, q[0][0] - self._step)
             mujoco.mj_step(m, d, n)
             self._step += n
             if self._step % k == 0:

@@ -51,14 +51,23 @@ class ThrusterBank:
     ----------
     vehicle : VehicleConfig
         Thruster geometry, limits and time constants.
+    gains : array (n,), optional
+        Produced / modelled force of each real thruster (``sim.plant.thrusters.gain``: gain
+        errors, a weak or failed thruster); None = exactly the model's curve [-].
     """
 
-    def __init__(self, vehicle: VehicleConfig) -> None:
+    def __init__(self, vehicle: VehicleConfig, gains: ArrayLike | None = None) -> None:
         self.model = ThrusterModel(vehicle)
         self.n = self.model.n
         self.names = tuple(t.name for t in vehicle.thrusters)
         self.time_constant_s = self.model.time_constant_s.copy()
         self.B = allocation_matrix(vehicle)
+        self.gains: FloatArray | None = None
+        if gains is not None:
+            g = np.asarray(gains, dtype=np.float64)
+            if g.shape != (self.n,) or not np.all((g >= 0.0) & (g <= 2.0)):
+                raise ValueError(f"thruster gains must be ({self.n},) in [0, 2], are {g.tolist()}")
+            self.gains = g
         self.setpoints = np.zeros(self.n)
         self.rejected = 0
         """Number of commands refused (wrong length, non-finite, out of range)."""
@@ -89,8 +98,10 @@ class ThrusterBank:
         return self.commanded_forces()
 
     def commanded_forces(self) -> FloatArray:
-        """Steady-state forces of the held setpoints [N] (curve + saturation)."""
-        return self.model.clip_forces(self.model.force(self.setpoints))
+        """Steady-state forces of the held setpoints [N] (curve + saturation, times the real
+        thrusters' gains)."""
+        f = self.model.clip_forces(self.model.force(self.setpoints))
+        return f if self.gains is None else f * self.gains
 
     def reset(self) -> None:
         """Idle: all setpoints zero."""

@@ -13,8 +13,10 @@ itself never sees. The report is the core's :func:`~iauv_toolbox.runtime.report.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,8 @@ from iauv_toolbox.mission.outcomes import Outcome, Phase
 from iauv_toolbox.runtime.assembly import build_runner, operator_panel_fix
 from iauv_toolbox.runtime.faults import FaultyDetector, FaultyVehicle
 from iauv_toolbox.runtime.loop import MissionRunner, RunResult
+from iauv_toolbox.runtime.provenance import provenance
+from iauv_toolbox.runtime.recording import check_record_path, record_run
 from iauv_toolbox.runtime.report import estimator_stats as _estimator_stats  # noqa: F401 (re-export)
 from iauv_toolbox.runtime.report import front_of as _front
 from iauv_toolbox.runtime.report import jsonable as _jsonable
@@ -36,6 +40,7 @@ from iauv_toolbox.runtime.report import mission_report, pose_dict, run_summary
 from iauv_toolbox.runtime.report import pose_error as _pose_error
 from iauv_toolbox.types import BodyWrench, NedPose
 
+from .profiles import apply_profile
 from .simulator import Simulator
 
 
@@ -46,6 +51,9 @@ class TrialOptions:
     seed: int = 0
     perturbation: bool | None = None
     """Perturbation thruster on/off; None = configuration."""
+    profile: str = "nominal"
+    """Plant profile: ``nominal`` (``sim.plant`` as configured), ``realistic`` or ``hard``
+    (a plant drawn from ``sim.profiles`` with the trial's seed; see :mod:`sim.profiles`)."""
     camera: bool = True
     intervention_wrench: BodyWrench | None = None
     """Extra body wrench applied while docked (the manipulation task's reaction)."""
@@ -62,6 +70,57 @@ class TrialOptions:
     trials stops too or records the trial as failed: KeyboardInterrupt for Ctrl-C,
     ``SystemExit(143)`` for SIGTERM, :class:`TrialStopped` for an exception in the stack.
     False: return the report (``iauv dock`` reports the stop itself)."""
+    progress: Callable[[ProgressInfo], None] | None = None
+    """Called with the run's progress about every :data:`PROGRESS_EVERY_S` of wall time
+    (``iauv dock`` draws its progress line from it). None in campaigns: the options are
+    pickled to the worker processes, and a callable may not pickle."""
+    record: str | None = None
+    """Record the run into this new MCAP file (:func:`iauv_toolbox.runtime.recording.record_run`:
+    every measurement, frame, detection, estimate, phase, request and command; it opens in
+    Foxglove and ``iauv replay`` replays it). An existing file is never overwritten: the trial
+    refuses it before it starts. None: no recording."""
+
+
+#: Wall time between two calls of ``TrialOptions.progress`` [s].
+PROGRESS_EVERY_S = 0.25
+
+
+@dataclass(frozen=True)
+class ProgressInfo:
+    """A running trial's progress, as ``TrialOptions.progress`` receives it."""
+
+    phase: str
+    """Mission phase (``Phase`` value)."""
+    sim_time_s: float
+    """Simulated time since the run started [s]."""
+    range_to_panel_m: float | None
+    """Distance from the estimated vehicle position to the panel [m]; None before the
+    estimator is initialised."""
+    range_from: str
+    """What the panel position is: ``"mapped"`` (the EKF's panel landmark) or ``"rough fix"``."""
+    realtime_factor: float | None
+    """Simulated seconds per wall-clock second since the run started [-]."""
+
+
+def progress_info(runner: MissionRunner, t_s: float, t0_s: float, wall_s: float) -> ProgressInfo:
+    """The progress of ``runner`` at vehicle time ``t_s`` (run started at ``t0_s``, ``wall_s``
+    wall seconds ago): range from the estimated vehicle position to the mapped panel, or to
+    the rough fix while the panel is not mapped."""
+    est = runner.estimator
+    panel = est.landmark(runner.panel_id)
+    target = panel.pose if panel is not None else runner.rough_panel
+    rng_m: float | None = None
+    if target is not None and est.initialised:
+        p = est.vehicle_state().pose.position
+        rng_m = float(np.linalg.norm(np.asarray(target.position) - np.asarray(p)))
+    sim_s = t_s - t0_s
+    return ProgressInfo(
+        phase=runner.mission.status.phase.value,
+        sim_time_s=sim_s,
+        range_to_panel_m=rng_m,
+        range_from="mapped" if panel is not None else "rough fix",
+        realtime_factor=sim_s / wall_s if wall_s > 0 else None,
+    )
 
 
 class TrialStopped(RuntimeError):
@@ -209,6 +268,9 @@ def evaluate(
 def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None) -> dict[str, Any]:
     """Run one docking trial in the simulator; returns the report (and writes it to ``out_dir``)."""
     wall0 = time.perf_counter()
+    if opts.record is not None:
+        check_record_path(opts.record)  # before anything runs; RecordingError names the file
+    cfg, drawn = apply_profile(cfg, opts.profile, opts.seed)
     rng = np.random.default_rng(opts.seed)
     start = opts.start if opts.start is not None else sample_start(cfg, rng)
     sim = Simulator(cfg, seed=opts.seed, camera=opts.camera, perturbation=opts.perturbation)
@@ -235,7 +297,29 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
         def truth() -> NedPose:
             return sim.true_state().pose
 
+        progress_cb = opts.progress
+        progress_t0: list[float] = []  # vehicle time and wall time of the first tick
+        progress_last = -math.inf
+
+        def report_progress(t_s: float) -> None:
+            nonlocal progress_cb, progress_last
+            now = time.perf_counter()
+            if not progress_t0:
+                progress_t0.extend((t_s, now))
+            if progress_cb is None or now - progress_last < PROGRESS_EVERY_S:
+                return
+            progress_last = now
+            try:
+                progress_cb(
+                    progress_info(holder["runner"], t_s, progress_t0[0], now - progress_t0[1])
+                )
+            except Exception as err:  # a progress display never stops a mission
+                logging.getLogger(__name__).warning("progress callback disabled: %s", err)
+                progress_cb = None
+
         def on_tick(_t: float) -> None:
+            if opts.progress is not None:
+                report_progress(_t)
             r = holder["runner"]
             rep = sim.contact_report()
             r.recorder.seated.append(bool(rep.all_seated))
@@ -257,22 +341,43 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
                     BodyWrench.from_array(k * opts.intervention_wrench.as_array())
                 )
 
-        runner = build_runner(
-            cfg,
-            vehicle,
-            truth=truth,
-            collision=lambda: bool(sim.contact_report().hull_collision),
-            on_tick=on_tick,
-        )
+        judged: list[float] = []
+
+        def safety_judge() -> bool:
+            # the simulator as the tank's safety officer: a hull collision (ground truth, a
+            # signal no vehicle has) stops the trial; the mission never sees it
+            hit = bool(sim.contact_report().hull_collision)
+            if hit:
+                judged.append(sim.clock_s())
+            return hit
+
+        runner = build_runner(cfg, vehicle, truth=truth, collision=safety_judge, on_tick=on_tick)
         runner.detector = FaultyDetector(
             runner.detector, cfg.runtime.faults, np.random.default_rng(opts.seed + 2)
         )
         holder["runner"] = runner
-        result = runner.run(rough)
+        result = record_run(
+            runner,
+            rough,
+            opts.record,
+            source="sim",
+            info={"seed": opts.seed, "start": pose_dict(start)},
+        )
         report = evaluate(cfg, result, sim, runner.controller, runner=runner, vehicle=vehicle)
+        if judged and result.outcome is Outcome.COLLISION:
+            stopped_by = "simulator"
+        elif result.outcome in (Outcome.STOPPED, Outcome.LINK_LOST):
+            stopped_by = "runtime"
+        else:
+            stopped_by = "mission"
         report.update(
             seed=opts.seed,
             perturbation=bool(sim.perturbation_enabled),
+            stopped_by=stopped_by,
+            docked_source=runner.mission.status.docked_source,
+            profile=opts.profile,
+            plant=drawn.get("sim", {}).get("plant") if drawn else cfg.sim.plant.model_dump(),
+            profile_draw=drawn or None,
             start_pose=pose_dict(start),
             rough_panel_source=rough_source,
             true_panel=pose_dict(true_panel),
@@ -283,6 +388,7 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
             },
             hold_worst_retraction_m=max(hold_retraction) if hold_retraction else None,
             wall_time_s=time.perf_counter() - wall0,
+            provenance=provenance(cfg, opts.profile),
         )
         if out_dir is not None:
             write_outputs(cfg, report, result, out_dir, runner)
@@ -320,6 +426,8 @@ def write_outputs(
 
 
 __all__ = [
+    "PROGRESS_EVERY_S",
+    "ProgressInfo",
     "TrialOptions",
     "TrialStopped",
     "evaluate",

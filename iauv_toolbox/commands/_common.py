@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import sys
+import tempfile
+from pathlib import Path
 from typing import Any
 
-from ..config import Config, ConfigError, load_config
+from ..config import Config, ConfigError, config_from_dict, load_config, read_yaml
+from ..config.root import _deep_merge
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
@@ -18,15 +23,72 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_perturbation_args(p: argparse.ArgumentParser) -> None:
+    """``--perturbation`` / ``--no-perturbation`` (default: the configuration's)."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--perturbation",
+        dest="perturbation",
+        action="store_true",
+        default=None,
+        help="switch the §7 perturbation thruster on",
+    )
+    g.add_argument(
+        "--no-perturbation", dest="perturbation", action="store_false", help="switch it off"
+    )
+
+
 def config_from_args(
-    args: argparse.Namespace, extra: dict[str, Any] | None = None
+    args: argparse.Namespace, extra: dict[str, Any] | None = None, flags: str = ""
 ) -> Config | None:
-    """Load the configuration named by ``--config`` with ``--controller`` applied; None on error."""
+    """Load the configuration named by ``--config`` with ``--controller`` and ``extra``
+    (values of other flags, named in ``flags`` for the message) applied; None after printing
+    one line on stderr naming the file, or the flags and the key they set."""
     overrides: dict[str, Any] = dict(extra or {})
     if getattr(args, "controller", None):
         overrides.setdefault("control", {})["backend"] = args.controller
+    prog = f"iauv {getattr(args, 'command', '')}".rstrip()
     try:
-        return load_config(args.config, overrides=overrides or None)
+        cfg = load_config(args.config)
+        if not overrides:
+            return cfg
+        return config_from_dict(
+            _deep_merge(read_yaml(args.config) if args.config else {}, overrides),
+            flags or "the command-line options",
+        )
     except ConfigError as err:
-        print(f"iauv: {err}", file=sys.stderr)
+        print(f"{prog}: {err}", file=sys.stderr)
         return None
+
+
+def check_out_dir(
+    out: Path, outputs: tuple[str, ...], force: bool, flag: str = "--out"
+) -> str | None:
+    """Why the output folder ``out`` cannot take a run's ``outputs``, or None.
+
+    Checked before the run starts: ``out`` must be a folder (it is created with its parents)
+    in which a file can be created (a probe file is written and removed), and it must not
+    already hold any of ``outputs`` from an earlier run, unless ``force`` (then they are
+    replaced at the end of the run). A folder this check created is removed again when it
+    fails.
+    """
+    if out.exists() and not out.is_dir():
+        return f"{flag} {str(out)!r}: exists and is not a folder"
+    existing = [name for name in outputs if (out / name).exists()]
+    if existing and not force:
+        return (
+            f"{flag} {str(out)!r} already holds {', '.join(existing)} of an earlier run; "
+            "choose another folder or pass --force to replace them"
+        )
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".iauv-write-test-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        return f"{flag} {str(out)!r}: not writable ({err.strerror or err})"
+    return None

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from ..config.plant import PROFILE_NAMES
 from ._common import add_config_args, config_from_args
 
 
@@ -27,25 +28,60 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--hold-s", type=float, help="how long each trial holds docked [s]")
     p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default="nominal",
+        help="the simulated plant against the on-board model: nominal, realistic or hard (each "
+        "trial draws its deviations from sim.profiles with its own seed)",
+    )
+    p.add_argument(
         "--keep-trials", action="store_true", help="also write each trial's report and plots"
     )
-    p.add_argument("--out", default="runs/campaign", help="output folder")
     p.add_argument(
+        "--out",
+        default="runs/campaign",
+        help="output folder (default: runs/campaign); checked before any trial runs. A folder "
+        "that already holds a campaign is refused unless --resume or --force",
+    )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
         "--resume",
         action="store_true",
         help="continue an interrupted campaign in --out: trials already in its trials.jsonl are "
-        "kept, the rest run (same configuration, seed, fraction and --trials)",
+        "kept, the rest run and are appended (same configuration, seed, fraction and "
+        "--trials; the folder must hold its campaign_plan.json)",
+    )
+    g.add_argument(
+        "--force",
+        action="store_true",
+        help="start afresh in an --out that holds a campaign (its trials.jsonl is replaced)",
     )
     p.set_defaults(func=run)
 
 
+def _argument_errors(args: argparse.Namespace) -> list[str]:
+    """One message per unusable argument, each naming it."""
+    errors = []
+    if args.trials < 1:
+        errors.append(f"--trials must be >= 1, is {args.trials}")
+    if args.workers < 1:
+        errors.append(f"--workers must be >= 1, is {args.workers}")
+    if not 0.0 <= args.perturbed_fraction <= 1.0:  # also false for NaN
+        errors.append(f"--perturbed-fraction must be in [0, 1], is {args.perturbed_fraction}")
+    if args.seed < 0:
+        errors.append(f"--seed must be >= 0, is {args.seed}")
+    return errors
+
+
 def run(args: argparse.Namespace) -> int:
-    extra = {"mission": {"hold_s": args.hold_s}} if args.hold_s is not None else None
-    cfg = config_from_args(args, extra)
-    if cfg is None:
+    errors = _argument_errors(args)
+    for msg in errors:
+        print(f"iauv campaign: {msg}", file=sys.stderr)
+    if errors:
         return 2
-    if args.trials < 1 or args.workers < 1 or not 0.0 <= args.perturbed_fraction <= 1.0:
-        print("iauv campaign: --trials and --workers must be >= 1, --perturbed-fraction in [0, 1]")
+    extra = {"mission": {"hold_s": args.hold_s}} if args.hold_s is not None else None
+    cfg = config_from_args(args, extra, flags="--hold-s")
+    if cfg is None:
         return 2
     from ..runtime.campaign import results_table, run_campaign
 
@@ -60,8 +96,10 @@ def run(args: argparse.Namespace) -> int:
             out_dir=args.out,
             keep_trial_outputs=args.keep_trials,
             resume=args.resume,
+            force=args.force,
+            profile=args.profile,
         )
-    except ValueError as err:  # e.g. --resume of a different campaign
+    except (ValueError, RuntimeError) as err:  # the --out folder; --engine ray without Ray
         print(f"iauv campaign: {err}", file=sys.stderr)
         return 2
     print(results_table(res, cfg.control.backend))

@@ -60,9 +60,43 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--debug-image",
         metavar="PNG",
-        help="write the image with keypoints, inliers and the target outline drawn on it",
+        help="write the image with keypoints, inliers and the target outline drawn on it "
+        f"(extension one of {', '.join(DEBUG_IMAGE_EXTENSIONS)}; an existing file is kept "
+        "unless --force)",
     )
+    p.add_argument("--force", action="store_true", help="replace an existing --debug-image file")
     p.set_defaults(func=run)
+
+
+#: File types ``--debug-image`` can be written as (OpenCV picks the encoder by extension).
+DEBUG_IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def _check_debug_image(args: argparse.Namespace) -> str | None:
+    """Why ``--debug-image`` cannot be written, or None (checked before any work)."""
+    from pathlib import Path
+
+    out = Path(args.debug_image)
+    if out.suffix.lower() not in DEBUG_IMAGE_EXTENSIONS:
+        return (
+            f"--debug-image {args.debug_image!r}: needs an image extension "
+            f"({', '.join(DEBUG_IMAGE_EXTENSIONS)})"
+        )
+    inputs = [Path(x) for x in (args.image, args.template) if x is not None]
+    if any(out.exists() and i.exists() and out.resolve() == i.resolve() for i in inputs):
+        return f"--debug-image {args.debug_image!r}: is an input image; it would be overwritten"
+    if out.is_dir():
+        return f"--debug-image {args.debug_image!r}: is a folder"
+    if out.exists() and not args.force:
+        return f"--debug-image {args.debug_image!r}: exists; pass --force to replace it"
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        return f"--debug-image {args.debug_image!r}: folder {str(parent)!r} does not exist"
+    import os
+
+    if not os.access(parent, os.W_OK):
+        return f"--debug-image {args.debug_image!r}: folder {str(parent)!r} is not writable"
+    return None
 
 
 def _error(msg: str, as_json: bool) -> int:
@@ -82,6 +116,16 @@ def run(args: argparse.Namespace) -> int:
     from ..perception.pose import target_rpy_in_camera
     from ..perception.template import build_template, resolve_template_path
 
+    if args.template_width_m is not None and not (
+        math.isfinite(args.template_width_m) and args.template_width_m > 0
+    ):
+        return _error(f"--template-width-m must be > 0 [m], is {args.template_width_m}", args.json)
+    if args.hfov_deg is not None and not math.isfinite(args.hfov_deg):
+        return _error(f"--hfov-deg must be finite, is {args.hfov_deg}", args.json)
+    if args.debug_image is not None:
+        problem = _check_debug_image(args)
+        if problem is not None:
+            return _error(problem, args.json)
     try:
         cfg = load_config(args.config)
     except ConfigError as err:
@@ -93,13 +137,13 @@ def run(args: argparse.Namespace) -> int:
                 return _error("--template needs --template-width-m (the printed width)", args.json)
             tpl_img = read_image(args.template, pc.max_image_pixels)
             width_m = float(args.template_width_m)
-            if not (math.isfinite(width_m) and width_m > 0):
-                return _error(f"--template-width-m must be > 0, is {width_m}", args.json)
             height_m = width_m * tpl_img.shape[0] / tpl_img.shape[1]
         else:
             t = cfg.panel.target
             tpl_img = read_image(resolve_template_path(t.template_file), pc.max_image_pixels)
-            width_m = float(args.template_width_m) if args.template_width_m else t.width_m
+            width_m = (
+                float(args.template_width_m) if args.template_width_m is not None else t.width_m
+            )
             height_m = width_m * t.height_m / t.width_m
         template = build_template(tpl_img, width_m, height_m, pc)
         image = read_image(args.image, pc.max_image_pixels)
@@ -129,8 +173,15 @@ def run(args: argparse.Namespace) -> int:
 
     if args.debug_image:
         drawn = draw_debug(image, detector.last_debug)
-        if not cv2.imwrite(args.debug_image, cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR)):
-            return _error(f"cannot write {args.debug_image}", args.json)
+        try:
+            written = cv2.imwrite(args.debug_image, cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))
+        except cv2.error as err:
+            written = False
+            log_msg = " ".join(err.msg.split())
+        else:
+            log_msg = "the encoder refused it"
+        if not written:
+            return _error(f"--debug-image: cannot write {args.debug_image} ({log_msg})", args.json)
 
     if res is None:
         reason = detector.last_debug.reason or "no panel"

@@ -369,6 +369,148 @@ sim:
     # directional and the surface has no specular term, so a coarse grid looks the same while a
     # fine one costs ~5 ms per frame in vertex work (MuJoCo caps it at 200 x 200 cells).
     plane_grid_m: 0.5
+  # How the simulated vehicle differs from the on-board model ``vehicle`` (defaults: not at
+  # all). ``--profile realistic|hard`` replaces it by a draw from ``profiles``.
+  plant:
+    # Relative error of the dry mass (weight and inertia follow; buoyancy keeps
+    # ``net_buoyancy``) [-].
+    mass_frac: 0.0
+    # Relative error of the principal moments of inertia [-].
+    inertia_frac: [0.0, 0.0, 0.0]
+    # Relative error of the added-mass diagonal per DoF [-].
+    added_mass_frac: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Relative error of the linear damping per DoF [-].
+    damping_linear_frac: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Relative error of the quadratic damping per DoF [-].
+    damping_quadratic_frac: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Real centre of buoyancy minus ``vehicle.center_of_buoyancy_m`` (x, y trim the vehicle
+    # in pitch and roll) [m].
+    center_of_buoyancy_offset_m: [0.0, 0.0, 0.0]
+    # Real net buoyancy minus ``vehicle.net_buoyancy_n`` (> 0: lighter than modelled) [N].
+    net_buoyancy_offset_n: 0.0
+    # Thruster gains, dead band and lag.
+    thrusters:
+      # Produced / modelled force per thruster, in ``vehicle.thrusters`` order (empty = all 1;
+      # a weak thruster is e.g. 0.7, a failed one 0) [-].
+      gain: []
+      # Setpoint magnitude below which the real thrusters produce nothing (null = the model's
+      # ``vehicle.thruster_model.deadband``) [-].
+      deadband: null
+      # Relative error of every thruster's first-order time constant [-].
+      time_constant_frac: 0.0
+    # Camera intrinsics and extrinsics.
+    camera:
+      # Relative error of the real focal length (both axes) [-].
+      focal_length_frac: 0.0
+      # Real principal point minus the calibrated one (u, v) [px].
+      principal_point_offset_px: [0.0, 0.0]
+      # Uncorrected radial distortion (k1, k2) on normalised image coordinates [-].
+      radial_distortion: [0.0, 0.0]
+      # Real camera position minus the calibrated one, body axes [m].
+      position_offset_m: [0.0, 0.0, 0.0]
+      # Real mount orientation minus the calibrated one (added to ``vehicle.camera.mount_rpy_deg``)
+      # [deg].
+      rotation_offset_deg: [0.0, 0.0, 0.0]
+    # Rotation of the DVL's axes from the body axes it is assumed to be aligned with [deg].
+    dvl_misalignment_rpy_deg: [0.0, 0.0, 0.0]
+    # Heading bias of the compass with the vehicle centre at the target (steel structure);
+    # it falls as ``1 / (1 + (d / half_distance)^3)`` with the distance d [deg].
+    ahrs_heading_bias_near_panel_deg: 0.0
+    # Distance from the target at which that bias has halved [m].
+    ahrs_heading_bias_half_distance_m: 1.5
+    # Time from a tick's measurements to its command reaching the thrusters (detector,
+    # estimator and controller on a companion computer): the simulator applies each command
+    # this long after it is given [s].
+    compute_latency_s: 0.0
+  # Distributions of the ``realistic`` and ``hard`` plant profiles, drawn per trial.
+  profiles:
+    # A vehicle as well identified and calibrated as a lab's: what it should meet every day.
+    realistic:
+      # ± relative mass error [-].
+      mass_frac: 0.02
+      # ± relative error of each principal inertia [-].
+      inertia_frac: 0.1
+      # ± relative added-mass error per DoF [-].
+      added_mass_frac: 0.15
+      # ± relative error of each linear and quadratic damping coefficient [-].
+      damping_frac: 0.2
+      # Range of the net buoyancy offset (> 0 floats) [N].
+      net_buoyancy_n: [0.0, 2.0]
+      # ± offset of the centre of buoyancy per body axis [m].
+      center_of_buoyancy_m: [0.002, 0.002, 0.005]
+      # ± relative gain error of each thruster [-].
+      thruster_gain_frac: 0.07
+      # Range of the real thrusters' dead band (fraction of full setpoint) [-].
+      thruster_deadband: [0.03, 0.03]
+      # ± relative error of the thrusters' time constant [-].
+      thruster_time_constant_frac: 0.2
+      # Range of the gain of one weak thruster (which one is drawn too); null = none [-].
+      weak_thruster_gain: null
+      # ± relative focal-length error [-].
+      focal_length_frac: 0.01
+      # ± principal-point error per image axis [px].
+      principal_point_px: 4.0
+      # ± uncorrected radial distortion k1 [-].
+      radial_k1: 0.01
+      # ± camera position error per body axis [m].
+      camera_position_m: 0.005
+      # ± camera mount rotation error per axis [deg].
+      camera_rotation_deg: 0.5
+      # ± DVL mounting misalignment per axis [deg].
+      dvl_misalignment_deg: 1.0
+      # Range of the magnitude of the compass bias at the panel (random sign) [deg].
+      heading_bias_near_panel_deg: [0.0, 1.0]
+      # Range of the compute latency [s].
+      compute_latency_s: [0.06, 0.06]
+      # The constant water current is drawn horizontal, speed uniform in [0, this], direction
+      # uniform [m/s].
+      current_m_s: 0.05
+      # Range of the water turbidity (``sim.optics.turbidity``); null = as configured [-].
+      turbidity: null
+    # A poorly known vehicle in worse water: one weak thruster, more buoyancy, more current,
+    # turbid water, a disturbed compass and a slower companion.
+    hard:
+      # ± relative mass error [-].
+      mass_frac: 0.05
+      # ± relative error of each principal inertia [-].
+      inertia_frac: 0.2
+      # ± relative added-mass error per DoF [-].
+      added_mass_frac: 0.3
+      # ± relative error of each linear and quadratic damping coefficient [-].
+      damping_frac: 0.35
+      # Range of the net buoyancy offset (> 0 floats) [N].
+      net_buoyancy_n: [0.0, 5.0]
+      # ± offset of the centre of buoyancy per body axis [m].
+      center_of_buoyancy_m: [0.004, 0.004, 0.01]
+      # ± relative gain error of each thruster [-].
+      thruster_gain_frac: 0.07
+      # Range of the real thrusters' dead band (fraction of full setpoint) [-].
+      thruster_deadband: [0.03, 0.05]
+      # ± relative error of the thrusters' time constant [-].
+      thruster_time_constant_frac: 0.3
+      # Range of the gain of one weak thruster (which one is drawn too); null = none [-].
+      weak_thruster_gain: [0.6, 0.8]
+      # ± relative focal-length error [-].
+      focal_length_frac: 0.01
+      # ± principal-point error per image axis [px].
+      principal_point_px: 4.0
+      # ± uncorrected radial distortion k1 [-].
+      radial_k1: 0.03
+      # ± camera position error per body axis [m].
+      camera_position_m: 0.01
+      # ± camera mount rotation error per axis [deg].
+      camera_rotation_deg: 1.0
+      # ± DVL mounting misalignment per axis [deg].
+      dvl_misalignment_deg: 1.0
+      # Range of the magnitude of the compass bias at the panel (random sign) [deg].
+      heading_bias_near_panel_deg: [2.0, 2.0]
+      # Range of the compute latency [s].
+      compute_latency_s: [0.1, 0.1]
+      # The constant water current is drawn horizontal, speed uniform in [0, this], direction
+      # uniform [m/s].
+      current_m_s: 0.15
+      # Range of the water turbidity (``sim.optics.turbidity``); null = as configured [-].
+      turbidity: [3.0, 3.0]
 # EKF-SLAM.
 estimation:
   # Spectral density q of the white acceleration noise of the constant-velocity model, body
@@ -1211,6 +1353,27 @@ mavlink:
   origin_lat_deg: 41.9869
   # Longitude of that origin [deg].
   origin_lon_deg: 2.7906
+  # Pin the peer once it is accepted: the boards hear (and answer) only the first companion
+  # (its address and system id), the companion only the boards' address; anyone else is
+  # counted as an impostor and ignored [-].
+  pin_peer: true
+  # MAVLink 2 signing.
+  signing:
+    # Sign every message sent and accept only correctly signed, fresh ones [-].
+    enabled: false
+    # File holding the 32-byte secret (32 raw bytes or 64 hex characters); make one with
+    # ``iauv keygen FILE``; ``--key-file`` overrides and switches signing on [-].
+    key_file: null
+    # Where the companion keeps its signing timestamps between runs; null = the key file's
+    # name + ``.companion.json`` [-].
+    companion_state_file: null
+    # Where the board emulator keeps its signing timestamps; null = the key file's name +
+    # ``.boards.json`` [-].
+    boards_state_file: null
+    # Signing link id of the companion's messages [-].
+    companion_link_id: 1
+    # Signing link id of the boards' messages [-].
+    boards_link_id: 0
   # Bounds of physically plausible readings.
   plausible:
     # Deepest plausible depth (pressure below vacuum or above this is rejected) [m].

@@ -143,6 +143,41 @@ class CameraStreamConfig(StrictModel):
     """A stream that fails is re-opened after this [s]."""
 
 
+class SigningConfig(StrictModel):
+    """MAVLink 2 signing. The key itself lives in its own file, never in this configuration."""
+
+    enabled: bool = False
+    """Sign every message sent and accept only correctly signed, fresh ones [-]."""
+    key_file: str | None = None
+    """File holding the 32-byte secret (32 raw bytes or 64 hex characters); make one with
+    ``iauv keygen FILE``; ``--key-file`` overrides and switches signing on [-]."""
+    companion_state_file: str | None = None
+    """Where the companion keeps its signing timestamps between runs; null = the key file's
+    name + ``.companion.json`` [-]."""
+    boards_state_file: str | None = None
+    """Where the board emulator keeps its signing timestamps; null = the key file's name +
+    ``.boards.json`` [-]."""
+    companion_link_id: int = Field(1, ge=0, le=255)
+    """Signing link id of the companion's messages [-]."""
+    boards_link_id: int = Field(0, ge=0, le=255)
+    """Signing link id of the boards' messages [-]."""
+
+    @model_validator(mode="after")
+    def _key(self) -> SigningConfig:
+        if self.enabled and not self.key_file:
+            raise ValueError("signing is enabled but no key_file is given")
+        return self
+
+    def state_file(self, role: Literal["companion", "boards"]) -> str:
+        """The state file of one end (``role``)."""
+        given = self.companion_state_file if role == "companion" else self.boards_state_file
+        if given:
+            return given
+        if not self.key_file:
+            raise ValueError("no signing key_file")
+        return f"{self.key_file}.{role}.json"
+
+
 class EmulatorConfig(StrictModel):
     """``iauv boards``: the simulator behind the boards' link."""
 
@@ -234,6 +269,12 @@ class MavlinkConfig(StrictModel):
     and USBL fixes sent as latitude / longitude [deg]."""
     origin_lon_deg: float = Field(2.7906, ge=-180, le=180)
     """Longitude of that origin [deg]."""
+    pin_peer: bool = True
+    """Pin the peer once it is accepted: the boards hear (and answer) only the first companion
+    (its address and system id), the companion only the boards' address; anyone else is
+    counted as an impostor and ignored [-]."""
+    signing: SigningConfig = SigningConfig()
+    """MAVLink 2 signing."""
     plausible: PlausibilityConfig = PlausibilityConfig()
     """Bounds of physically plausible readings."""
     camera: CameraStreamConfig = CameraStreamConfig()

@@ -1,10 +1,12 @@
-"""Simulator configuration: physics step, water current, perturbation thruster, water optics."""
+"""Simulator configuration: physics step, water current, perturbation thruster, water optics,
+the plant's deviations from the on-board model and the profiles that draw them."""
 
 from __future__ import annotations
 
 from pydantic import Field, field_validator, model_validator
 
 from .base import StrictModel, Vec3, nonnegative_each
+from .plant import PlantConfig, ProfilesConfig
 from .water import WaterOpticsConfig
 
 
@@ -100,3 +102,8 @@ class SimConfig(StrictModel):
     """The paper's perturbation thruster."""
     optics: WaterOpticsConfig = WaterOpticsConfig()
     """Water optics of the rendered camera."""
+    plant: PlantConfig = PlantConfig()
+    """How the simulated vehicle differs from the on-board model ``vehicle`` (defaults: not at
+    all). ``--profile realistic|hard`` replaces it by a draw from ``profiles``."""
+    profiles: ProfilesConfig = ProfilesConfig()
+    """Distributions of the ``realistic`` and ``hard`` plant profiles, drawn per trial."""

@@ -82,6 +82,10 @@ class MissionStatus:
     phase2_start_s: float | None = None
     push_start_s: float | None = None
     docked_s: float | None = None
+    docked_source: str | None = None
+    """What DOCKED was decided from: ``"camera"`` (a fresh detection at every sample of the
+    settle window), ``"ekf"`` (the EKF's vehicle and panel estimates only, no fresh detection)
+    or ``"camera+ekf"`` (some of each); None until DOCKED."""
     changes: list[PhaseChange] = field(default_factory=list)
 
 
@@ -465,8 +469,11 @@ class DockingMission:
         dd = self.m.dock_detection
         off, rel = self.measured_offset(inp), self.measured_relative_yaw(inp)
         short = self.tip_shortfalls_m(inp, state)
+        camera = float(self._recent(inp.detection, inp.stamp_s, dd.max_measurement_age_s))
         sample = (
-            None if off is None or rel is None or short is None else np.hstack([off, rel, short])
+            None
+            if off is None or rel is None or short is None
+            else np.hstack([off, rel, short, camera])
         )
         stats = self._window_mean(sample, state, t, dd.settle_s)
         if stats is None:
@@ -474,16 +481,30 @@ class DockingMission:
         o, v = stats
         self._seat_ref = o[:4]
         dist_ok = abs(-o[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
-        tips_ok = float(np.max(np.abs(o[4:]))) <= dd.tip_shortfall_tol_m
+        # every tip within tolerance at every sample of the window, not on average: a window
+        # mean hides a probe backing out at its end (seed 4244 declared DOCKED while a side
+        # probe, pulled out by a slow yaw, measured 1.2 cm short; its 2 s mean was 5 mm)
+        tips_ok = all(
+            float(np.max(np.abs(s[4:-1]))) <= dd.tip_shortfall_tol_m for _, s, _ in self._window
+        )
         lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
-        return bool(dist_ok and tips_ok and lat_ok and v < dd.still_speed_m_s)
+        seated = bool(dist_ok and tips_ok and lat_ok and v < dd.still_speed_m_s)
+        if seated:
+            frac = float(o[-1])
+            self.status.docked_source = (
+                "camera" if frac >= 1.0 else "ekf" if frac <= 0.0 else "camera+ekf"
+            )
+        return seated
 
     def _step_push(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         dd = self.m.dock_detection
         if self._seated(inp, state, t):
             self.status.docked_s = t
             self._enter(
-                Phase.DOCKED, t, "probes seated (measured range at the seated distance, at rest)"
+                Phase.DOCKED,
+                t,
+                "probes seated (measured range at the seated distance, every tip at its stop, "
+                f"at rest; from {self.status.docked_source})",
             )
         elif t - self._t_phase > dd.push_timeout_s:
             self.status.jams += 1

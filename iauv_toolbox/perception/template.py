@@ -182,17 +182,47 @@ def resolve_template_path(name: str | Path) -> Path:
     raise TemplateError(f"template file {name!s} not found (nor in {DATA_DIR})")
 
 
+def to_uint8(img: np.ndarray) -> NDArray[np.uint8]:
+    """An image of any depth as uint8, scaled by the bits its values use.
+
+    A 16-bit file from a machine-vision camera often holds 10- or 12-bit values (0..4095);
+    dividing by 256 would leave it almost black and featureless, so integers are scaled from
+    the smallest bit depth (8, 10, 12, 14 or 16) that holds their maximum to 0..255.
+    Floating-point images are taken as 0..1 when their maximum is at most 1, else scaled by
+    their maximum; NaN and negative values become 0.
+    """
+    if img.dtype == np.uint8:
+        return img
+    if np.issubdtype(img.dtype, np.integer):
+        top = int(img.max()) if img.size else 0
+        bits = next((b for b in (8, 10, 12, 14, 16) if top < (1 << b)), 16)
+        if top >= (1 << 16):
+            bits = int(top).bit_length()
+        x = np.clip(img.astype(np.float64), 0.0, None) * (255.0 / ((1 << bits) - 1))
+    else:
+        x = np.nan_to_num(img.astype(np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+        x = np.clip(x, 0.0, None)
+        top_f = float(x.max()) if x.size else 0.0
+        x = x * (255.0 if top_f <= 1.0 else 255.0 / top_f)
+    return np.asarray(np.clip(np.rint(x), 0, 255), dtype=np.uint8)
+
+
 def read_image(path: str | Path, max_pixels: int) -> NDArray[np.uint8]:
     """Read an image file as RGB uint8 with clear errors for empty, corrupt or huge files.
+
+    Images of more than 8 bits per channel (16-bit PNG or TIFF, float TIFF) are scaled to
+    8 bits by :func:`to_uint8` (a 12-bit image in a 16-bit PNG keeps its contrast).
 
     Raises
     ------
     TemplateError
-        Missing, empty, undecodable or larger than ``max_pixels`` pixels.
+        Missing, a folder, unreadable, empty, undecodable or larger than ``max_pixels`` pixels.
     """
     p = Path(path)
+    if p.is_dir():
+        raise TemplateError(f"{p}: is a folder, not an image file")
     if not p.is_file():
-        raise TemplateError(f"{p}: no such file")
+        raise TemplateError(f"{p}: no such file" if not p.exists() else f"{p}: not a file")
     size = p.stat().st_size
     if size == 0:
         raise TemplateError(f"{p}: the file is empty")
@@ -205,23 +235,29 @@ def read_image(path: str | Path, max_pixels: int) -> NDArray[np.uint8]:
                 w, h = im.size
     except PIL.Image.DecompressionBombError as err:
         raise TemplateError(f"{p}: image too large ({err})") from None
-    except (OSError, SyntaxError, ValueError) as err:
+    except PermissionError as err:
+        raise TemplateError(f"{p}: cannot read ({err.strerror})") from None
+    except Exception as err:  # noqa: BLE001 - PIL's plugins raise many kinds on bad files
+        msg = " ".join(str(err).split()) or type(err).__name__
         raise TemplateError(
-            f"{p}: not a readable image (corrupt or unsupported format): {err}"
+            f"{p}: not a readable image (corrupt or unsupported format): {msg}"
         ) from None
     if h * w > max_pixels:
         raise TemplateError(
             f"{p}: image is {w} x {h} = {h * w} px, more than the limit of {max_pixels} px "
             "(perception.max_image_pixels)"
         )
-    data = np.fromfile(str(p), dtype=np.uint8)
     try:
-        img = cv2.imdecode(data, cv2.IMREAD_COLOR)
+        data = np.fromfile(str(p), dtype=np.uint8)
+    except OSError as err:
+        raise TemplateError(f"{p}: cannot read ({err.strerror or err})") from None
+    try:  # ANYDEPTH keeps 16-bit and float samples (scaled below); COLOR gives 3 channels
+        img = cv2.imdecode(data, cv2.IMREAD_COLOR | cv2.IMREAD_ANYDEPTH)
     except cv2.error as err:
-        raise TemplateError(f"{p}: cannot decode image ({err.msg.strip()})") from None
+        raise TemplateError(f"{p}: cannot decode image ({' '.join(err.msg.split())})") from None
     if img is None or img.size == 0:
         raise TemplateError(f"{p}: not a readable image (corrupt or truncated)")
-    return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+    return np.asarray(cv2.cvtColor(to_uint8(img), cv2.COLOR_BGR2RGB))
 
 
 def load_template(

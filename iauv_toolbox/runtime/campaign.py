@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from ..config import Config, config_from_dict
+from .provenance import provenance
 
 #: The paper's results (§7): 11 of 12 docked, spread at the 0.7 m waypoint, mean docking time.
 PAPER_SIGMA: dict[str, float] = {
@@ -73,18 +74,28 @@ def _init_worker() -> None:
 
 
 def _run_one(
-    cfg_dict: dict[str, Any], seed: int, perturbation: bool, backend: str, out_dir: str | None
+    cfg_dict: dict[str, Any],
+    seed: int,
+    perturbation: bool,
+    backend: str,
+    out_dir: str | None,
+    profile: str = "nominal",
 ) -> dict[str, Any]:
     from .backends import load_backend
 
     be = load_backend(backend)
     cfg = config_from_dict(cfg_dict)
+    # the plant profile is drawn by the trial back end from the trial's seed (nominal: none)
+    extra: dict[str, Any] = {"profile": profile} if profile != "nominal" else {}
     try:
-        return be.run_trial(cfg, be.TrialOptions(seed=seed, perturbation=perturbation), out_dir)
+        return be.run_trial(
+            cfg, be.TrialOptions(seed=seed, perturbation=perturbation, **extra), out_dir
+        )
     except Exception as err:  # a crashed trial is a result, not a lost campaign
         return {
             "seed": seed,
             "perturbation": perturbation,
+            "profile": profile,
             "outcome": "ERROR",
             "error": repr(err),
             "docked": False,
@@ -175,14 +186,31 @@ def run_campaign(
     keep_trial_outputs: bool = False,
     progress: bool = True,
     resume: bool = False,
+    force: bool = False,
+    profile: str = "nominal",
 ) -> dict[str, Any]:
     """Run a campaign; returns ``campaign.json``'s content (also written to ``out_dir``).
+
+    ``profile`` (``nominal``, ``realistic``, ``hard``) is the plant profile every trial draws
+    its plant from, with its own seed (see :mod:`sim.profiles`); each row records the draw.
+    ``campaign.json`` records the provenance (:func:`~iauv_toolbox.runtime.provenance.provenance`)
+    and the trials' wall times.
 
     With ``out_dir`` every finished trial's row is appended to ``trials.jsonl`` at once, so an
     interrupted campaign loses at most the trials in flight; ``resume=True`` keeps the rows
     found there and runs only the missing trials (the campaign's identity in
     ``campaign_plan.json`` — configuration, back end, seed, fraction, trial count — must match,
-    else :class:`ValueError` names what differs).
+    else :class:`CampaignFolderError` names what differs). A resumed campaign appends to
+    ``trials.jsonl`` and leaves ``campaign_plan.json`` as it is. Without ``resume`` a folder
+    that already holds a campaign is refused unless ``force`` (which starts it afresh,
+    replacing its ``trials.jsonl``). The folder is checked (and created) before any trial runs.
+
+    Raises
+    ------
+    CampaignFolderError
+        ``out_dir`` unusable: not writable, holds another campaign, or (``resume``) missing,
+        without ``campaign_plan.json``, with a corrupt or different plan; one line naming the
+        folder or file.
     """
     plan = trial_plan(trials, seed, perturbed_fraction)
     cfg_dict = cfg.model_dump(mode="json")
@@ -190,7 +218,6 @@ def run_campaign(
     done: list[dict[str, Any]] = []
     log_row: Callable[[dict[str, Any]], None] = lambda _r: None  # noqa: E731
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
         ident = {
             "config_sha256": hashlib.sha256(
                 json.dumps(cfg_dict, sort_keys=True).encode()
@@ -200,16 +227,22 @@ def run_campaign(
             "perturbed_fraction": perturbed_fraction,
             "trials": trials,
         }
-        done = _resume_rows(out, ident, plan) if resume else []
-        (out / "campaign_plan.json").write_text(json.dumps(ident, indent=2))
+        if profile != "nominal":  # (nominal campaigns written before profiles still resume)
+            ident["profile"] = profile
+        done = open_campaign_folder(out, ident, plan, resume=resume, force=force)
         jsonl = out / "trials.jsonl"
-        jsonl.write_text("".join(json.dumps(r, default=_json_default) + "\n" for r in done))
+        if not resume:
+            (out / "campaign_plan.json").write_text(json.dumps(ident, indent=2))
+            jsonl.write_text("")
+        elif jsonl.exists() and not jsonl.read_bytes().endswith(b"\n") and jsonl.stat().st_size:
+            with jsonl.open("a") as fh:  # a line cut short by the interruption stays on its own
+                fh.write("\n")
 
         def log_row(r: dict[str, Any]) -> None:
             with jsonl.open("a") as f:
                 f.write(json.dumps(r, default=_json_default) + "\n")
     elif resume:
-        raise ValueError("resume needs the output folder of the interrupted campaign")
+        raise CampaignFolderError("resume needs the output folder of the interrupted campaign")
     have = {int(r["seed"]) for r in done}
     todo = [(s, pert) for s, pert in plan if s not in have]
 
@@ -231,30 +264,39 @@ def run_campaign(
     if engine == "local":
         if workers <= 1:
             for s, pert in todo:
-                finished(_run_one(cfg_dict, s, pert, backend, trial_dir(s)))
+                finished(_run_one(cfg_dict, s, pert, backend, trial_dir(s), profile))
         else:
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(
                 max_workers=workers, mp_context=ctx, initializer=_init_worker
             ) as pool:
                 futs = [
-                    pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s)) for s, p in todo
+                    pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s), profile)
+                    for s, p in todo
                 ]
                 for f in as_completed(futs):
                     finished(f.result())
     elif engine == "ray":
-        _run_ray(cfg_dict, todo, backend, workers, trial_dir, finished)
+        _run_ray(cfg_dict, todo, backend, workers, trial_dir, finished, profile)
     else:
         raise ValueError(f"engine must be 'local' or 'ray', is {engine!r}")
     bar(None)
     rows.sort(key=lambda r: r["seed"])
     summary = summarise(rows)
+    walls = [float(r["wall_time_s"]) for r in rows if r.get("wall_time_s") is not None]
     result = {
         **summary,
         "controller": cfg.control.backend,
+        "profile": profile,
         "seed": seed,
         "perturbed_fraction": perturbed_fraction,
         "engine": engine,
+        "workers": workers,
+        "wall_time_per_trial_s": {
+            "mean": float(np.mean(walls)) if walls else None,
+            "max": float(np.max(walls)) if walls else None,
+        },
+        "provenance": provenance(cfg, profile),
         "rows": rows,
     }
     if out is not None:
@@ -272,6 +314,7 @@ def _run_ray(
     workers: int,
     trial_dir: Callable[[int], str | None],
     on_row: Callable[[dict[str, Any]], None],
+    profile: str = "nominal",
 ) -> None:
     """Run ``plan`` as Ray tasks; ``on_row`` gets each trial's report as it finishes."""
     try:
@@ -284,7 +327,7 @@ def _run_ray(
         started = True
     try:
         remote = ray.remote(num_cpus=1, runtime_env={"env_vars": WORKER_THREAD_ENV})(_run_one)
-        pending = [remote.remote(cfg_dict, s, p, backend, trial_dir(s)) for s, p in plan]
+        pending = [remote.remote(cfg_dict, s, p, backend, trial_dir(s), profile) for s, p in plan]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             on_row(ray.get(ready[0]))
@@ -293,31 +336,135 @@ def _run_ray(
             ray.shutdown()
 
 
-def _resume_rows(
-    out: Path, ident: dict[str, Any], plan: list[tuple[int, bool]]
+class CampaignFolderError(ValueError):
+    """A campaign output folder that cannot be used (one line naming the folder or file)."""
+
+
+#: Files of a campaign in its output folder (a fresh campaign refuses a folder holding any).
+CAMPAIGN_FILES = ("campaign_plan.json", "trials.jsonl", "campaign.json", "campaign_errors.png")
+
+
+def _check_writable(out: Path) -> None:
+    import os
+    import tempfile
+
+    if out.exists() and not out.is_dir():
+        raise CampaignFolderError(f"{out}: exists and is not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".iauv-write-test-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        raise CampaignFolderError(f"{out}: not writable ({err.strerror or err})") from None
+
+
+def open_campaign_folder(
+    out: Path,
+    ident: dict[str, Any],
+    plan: list[tuple[int, bool]],
+    resume: bool = False,
+    force: bool = False,
 ) -> list[dict[str, Any]]:
-    """The rows of an interrupted campaign in ``out`` that belong to this one's plan."""
+    """Check the output folder ``out`` before a campaign starts; returns the rows to keep.
+
+    Writes nothing but the folder itself (and a probe file, removed again). Fresh campaign:
+    ``out`` is created and must be writable, and must not hold a campaign already (files in
+    :data:`CAMPAIGN_FILES`) unless ``force``. ``resume``: ``out`` and its
+    ``campaign_plan.json`` must exist and the plan must be this campaign's (``ident``); the
+    rows of ``trials.jsonl`` that are complete trial reports of this plan are returned (the
+    last one per seed; a trial that ended ``ERROR``, a line cut short or anything that is not
+    a trial report runs again).
+
+    Raises
+    ------
+    CampaignFolderError
+        One line naming the folder or the file that is wrong.
+    """
     plan_file, jsonl = out / "campaign_plan.json", out / "trials.jsonl"
-    if not plan_file.exists() or not jsonl.exists():
+    if not resume:
+        held = [n for n in CAMPAIGN_FILES if (out / n).exists()]
+        if held and not force:
+            raise CampaignFolderError(
+                f"{out} already holds a campaign ({', '.join(held)}); pass --resume to "
+                "continue it or --force to start it afresh (replaces them)"
+            )
+        _check_writable(out)
         return []
-    old = json.loads(plan_file.read_text())
+    if not out.is_dir():
+        raise CampaignFolderError(
+            f"cannot resume: {out} does not exist" if not out.exists() else f"{out}: not a folder"
+        )
+    if not plan_file.is_file():
+        raise CampaignFolderError(
+            f"cannot resume: {out} has no campaign_plan.json (not a campaign folder, or one "
+            "written before plans were kept); run without --resume into a new folder"
+        )
+    try:
+        old = json.loads(plan_file.read_bytes().decode("utf-8"))
+    except OSError as err:
+        raise CampaignFolderError(f"{plan_file}: cannot read ({err.strerror or err})") from None
+    except (UnicodeDecodeError, ValueError) as err:
+        msg = " ".join(str(err).split())
+        raise CampaignFolderError(f"{plan_file}: corrupt, not JSON ({msg})") from None
+    if not isinstance(old, dict):
+        raise CampaignFolderError(
+            f"{plan_file}: corrupt, expected a JSON object, found {type(old).__name__}"
+        )
     diff = [k for k in ident if old.get(k) != ident[k]]
     if diff:
-        raise ValueError(
+        raise CampaignFolderError(
             f"cannot resume the campaign in {out}: it differs in {', '.join(diff)} "
-            "(config_sha256 = the configuration)"
+            f"(from {plan_file.name}; config_sha256 = the configuration)"
         )
+    _check_writable(out)
+    if not jsonl.exists():
+        return []
+    try:
+        text = jsonl.read_bytes().decode("utf-8", errors="replace")
+    except OSError as err:
+        raise CampaignFolderError(f"{jsonl}: cannot read ({err.strerror or err})") from None
     wanted = dict(plan)
     rows: dict[int, dict[str, Any]] = {}
-    for line in jsonl.read_text().splitlines():
+    for line in text.splitlines():
         try:
             r = json.loads(line)
-        except json.JSONDecodeError:
+        except (ValueError, RecursionError):
             continue  # a line cut short by the interruption: that trial runs again
-        s = int(r.get("seed", -1))
-        if s in wanted and bool(r.get("perturbation")) == wanted[s] and r.get("outcome") != "ERROR":
+        if not _is_trial_row(r):
+            continue
+        s = r["seed"]
+        if s in wanted and r["perturbation"] == wanted[s] and r["outcome"] != "ERROR":
             rows[s] = r
     return list(rows.values())
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _is_trial_row(r: Any) -> bool:
+    """A trial report as :func:`summarise` and the plots read it."""
+    if not isinstance(r, dict):
+        return False
+    if not (isinstance(r.get("seed"), int) and not isinstance(r["seed"], bool)):
+        return False
+    if not isinstance(r.get("perturbation"), bool) or not isinstance(r.get("outcome"), str):
+        return False
+    for key in ("time_to_dock_s", "phase2_time_s", "mpc_fallback_fraction"):
+        if r.get(key) is not None and not _is_number(r[key]):
+            return False
+    if r.get("collisions") is not None and not (
+        isinstance(r["collisions"], int) and not isinstance(r["collisions"], bool)
+    ):
+        return False
+    e = r.get("prewaypoint_error")
+    if e is not None and not (
+        isinstance(e, dict)
+        and all(_is_number(e.get(k)) for k in ("north_m", "east_m", "down_m", "yaw_rad"))
+    ):
+        return False
+    return True
 
 
 def _progress(

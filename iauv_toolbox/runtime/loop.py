@@ -81,7 +81,9 @@ class Allocator(Protocol):
 LosLaw = Callable[[VehicleState, LosGoal], Request]
 #: Optional evaluation hook (simulator only): ground-truth pose, never used to decide anything.
 TruthSource = Callable[[], NedPose]
-#: Optional safety hook: True when the back end reports a hull collision.
+#: Optional safety judge outside the vehicle (the simulator's ground-truth contacts, a tank's
+#: safety officer): True stops the run as ``COLLISION``. The mission never sees it — no vehicle
+#: senses a hull collision — and the report says the judge, not the vehicle, stopped the run.
 CollisionSource = Callable[[], bool]
 
 #: A clock reading within this fraction of a period of a tick boundary counts as on it (it
@@ -406,7 +408,12 @@ class MissionRunner:
             goal = self.mission.step(MissionInputs(t, state, panel, self._last_detection, ok))
             self._stage = "collision check"
             if self.collision is not None and self.collision():
-                self.mission.finish(Outcome.COLLISION, t, "hull collision reported by the vehicle")
+                self.mission.finish(
+                    Outcome.COLLISION,
+                    t,
+                    "stopped by the safety judge (the simulator's ground truth: hull collision), "
+                    "not by the vehicle",
+                )
                 goal = None
             self._stage = "guidance"
             request = self._request(state, goal)

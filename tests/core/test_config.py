@@ -113,3 +113,90 @@ def test_cli_check_reports_bad_file(tmp_path: Path) -> None:
 
     assert main(["config", "--check", str(write(tmp_path, "tank:\n  size_m: [1, 2]\n"))]) == 2
     assert main(["config", "--check", str(DEFAULT_CONFIG_PATH)]) == 0
+
+
+REFERENCE_PATH = Path(__file__).resolve().parents[2] / "docs" / "configuration.md"
+
+
+def test_configuration_reference_is_in_step_with_the_schema() -> None:
+    """docs/configuration.md is the generated reference (regenerate with `iauv config --reference`)."""
+    from iauv_toolbox.config.root import config_reference_markdown
+
+    assert REFERENCE_PATH.read_text() == config_reference_markdown(), (
+        "docs/configuration.md is stale: run `iauv config --reference > docs/configuration.md`"
+    )
+
+
+def _leaf_keys(data: object, prefix: str = "") -> list[str]:
+    if isinstance(data, dict):
+        return [k for name, v in data.items() for k in _leaf_keys(v, f"{prefix}{name}.")]
+    if isinstance(data, list) and data and isinstance(data[0], dict):
+        return [k for name, v in data[0].items() for k in _leaf_keys(v, f"{prefix}[].{name}.")]
+    return [prefix.rstrip(".").replace(".[]", "[]")]
+
+
+def test_reference_has_a_row_with_type_and_default_for_every_key() -> None:
+    from iauv_toolbox.config.root import config_reference_markdown
+
+    rows = {
+        line.split("|")[1].strip().strip("`"): line
+        for line in config_reference_markdown().splitlines()
+        if line.startswith("| `")
+    }
+    keys = _leaf_keys(Config().model_dump(mode="json"))
+    assert len(keys) > 300
+    missing = [k for k in keys if k not in rows]
+    assert not missing, f"keys without a row: {missing[:5]}"
+    # type and default columns are filled for every leaf (list entries: 'required' or a value)
+    cells = {k: [c.strip() for c in rows[k].split("|")[2:6]] for k in keys}
+    assert all(c[0] and c[2] for c in cells.values())
+    assert cells["vehicle.mass_kg"][:3] == ["float (> 0)", "kg", "`98.0`"]
+
+
+def test_reference_command_prints_the_reference(capsys: pytest.CaptureFixture[str]) -> None:
+    from iauv_toolbox.cli import main
+    from iauv_toolbox.config.root import config_reference_markdown
+
+    assert main(["config", "--reference"]) == 0
+    assert capsys.readouterr().out == config_reference_markdown()
+
+
+@pytest.mark.parametrize(
+    ("yaml_text", "key", "expected"),
+    [
+        ("vehicle:\n  mass_kg: true\n", r"vehicle\.mass_kg", "expected a number, got true"),
+        ('vehicle:\n  mass_kg: "98"\n', r"vehicle\.mass_kg", "expected a number, got '98'"),
+        ("vehicle:\n  camera:\n    width_px: 640.5\n", r"vehicle\.camera\.width_px", "whole"),
+        ("vehicle:\n  camera:\n    width_px: true\n", r"vehicle\.camera\.width_px", "whole"),
+        ("sim:\n  perturbation:\n    enabled: 1\n", r"sim\.perturbation\.enabled", "true or false"),
+        (
+            'sim:\n  perturbation:\n    enabled: "yes"\n',
+            r"sim\.perturbation\.enabled",
+            "true or false",
+        ),
+        ("tank:\n  size_m: 16\n", r"tank\.size_m", "expected a list, got 16"),
+        ("tank:\n  size_m: [16, true, 5]\n", r"tank\.size_m\.1", "expected a number"),
+        ("control:\n  backend: 1\n", r"control\.backend", "'pid' or 'mpc'"),
+    ],
+)
+def test_types_are_strict_where_a_person_expects_it(
+    tmp_path: Path, yaml_text: str, key: str, expected: str
+) -> None:
+    """A bool is not 1 kg, a string is not a number, 640.5 px is not an int, 1 is not true."""
+    with pytest.raises(ConfigError, match=rf"{key}: .*{expected}") as info:
+        load_config(write(tmp_path, yaml_text))
+    assert "\n" not in str(info.value), "one line"
+
+
+def test_integers_are_accepted_for_floats_and_lists_for_tuples(tmp_path: Path) -> None:
+    cfg = load_config(write(tmp_path, "vehicle:\n  mass_kg: 98\ntank:\n  size_m: [16, 8, 5]\n"))
+    assert cfg.vehicle.mass_kg == 98.0 and isinstance(cfg.vehicle.mass_kg, float)
+    assert cfg.tank.size_m == (16.0, 8.0, 5.0)
+
+
+def test_binary_file_is_a_one_line_error_naming_the_file(tmp_path: Path) -> None:
+    p = tmp_path / "cfg.yaml"
+    p.write_bytes(b"\xff\xfe\x00\x81 binary")
+    with pytest.raises(ConfigError, match=r"cfg\.yaml: not a text file") as info:
+        load_config(p)
+    assert "\n" not in str(info.value)

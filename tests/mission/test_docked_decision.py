@@ -1,0 +1,109 @@
+"""How the mission decides DOCKED: every probe tip at its stop throughout the settle window, and
+the report says whether a fresh camera measurement or only the EKF decided it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from iauv_toolbox.config import load_config
+from iauv_toolbox.geometry.rotations import rot_z
+from iauv_toolbox.interfaces.detection import PanelDetection
+from iauv_toolbox.mission.docking import DockingMission, MissionInputs, pose_in_front_of
+from iauv_toolbox.mission.outcomes import Phase
+from iauv_toolbox.types import NedPose, VehicleState
+
+PANEL = NedPose(14.6, 4.0, 3.0, 0.0, 0.0, 0.0)
+DT = 0.05
+
+
+class Landmark:
+    def __init__(self, pose: NedPose) -> None:
+        self.pose = pose
+
+
+def _pushing(mission: DockingMission) -> None:
+    mission.reset(PANEL)
+    mission._enter(Phase.PUSH, 0.0, "test: pushing")  # the state under test
+
+
+def _seated_state(mission: DockingMission, t: float, yaw_rad: float = 0.0) -> VehicleState:
+    p, _ = pose_in_front_of(PANEL, mission.seated_distance_m)
+    return VehicleState(t, NedPose(p[0], p[1], p[2], 0.0, 0.0, yaw_rad))
+
+
+def _detection(state: VehicleState, t: float) -> PanelDetection:
+    R = rot_z(state.pose.yaw_rad)
+    rel = R.T @ (PANEL.position - state.pose.position)
+    return PanelDetection(
+        t, "panel", rel, np.array([0.0, 0.0, -state.pose.yaw_rad]), np.eye(6) * 1e-6, 100, 0.5
+    )
+
+
+def test_docked_from_the_ekf_alone_is_reported_as_such() -> None:
+    """No fresh detection: the mission may still decide from the EKF's vehicle and panel
+    estimates, and then says so (``docked_source == "ekf"``)."""
+    m = DockingMission(load_config(None))
+    _pushing(m)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 10.0:
+        t += DT
+        m.step(MissionInputs(t, _seated_state(m, t), Landmark(PANEL), None))
+    assert m.status.phase is Phase.DOCKED
+    assert m.status.docked_source == "ekf"
+    assert "from ekf" in m.status.changes[-1].reason
+
+
+def test_docked_from_fresh_detections_is_reported_as_camera() -> None:
+    m = DockingMission(load_config(None))
+    _pushing(m)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 10.0:
+        t += DT
+        s = _seated_state(m, t)
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+    assert m.status.phase is Phase.DOCKED and m.status.docked_source == "camera"
+
+
+def test_a_probe_backing_out_at_the_end_of_the_window_blocks_docked() -> None:
+    """Seed 4244's failure: the window's mean tip shortfall is inside the 6 mm tolerance while
+    the latest measurements show a side probe 1.2 cm short (the vehicle yawed about the seated
+    centre by atan(1.2 cm / the side tip's lateral offset)). DOCKED must wait until every
+    sample of the window has every tip at its stop."""
+    cfg = load_config(None)
+    m = DockingMission(cfg)
+    tol = cfg.mission.dock_detection.tip_shortfall_tol_m
+    side_y = max(abs(pr.tip_m[1]) for pr in cfg.vehicle.probes)
+    yaw_short = math.atan2(0.012, side_y)  # yaw that puts a side tip 1.2 cm short
+    _pushing(m)
+    t = 0.0
+    settle = cfg.mission.dock_detection.settle_s
+    # 1.8 s seated, then 0.2 s with one side probe 1.2 cm out: mean shortfall < tol
+    while t < settle - 0.2:
+        t += DT
+        s = _seated_state(m, t)
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+    assert 0.2 / settle * 0.012 < tol  # the mean over the window would have passed
+    for _ in range(int(round(0.25 / DT))):
+        t += DT
+        s = _seated_state(m, t, yaw_rad=yaw_short)
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+        assert m.status.phase is Phase.PUSH, f"declared DOCKED at {t:.2f} s with a probe out"
+
+
+@pytest.mark.parametrize("seed", [4244])
+def test_seed_4244_is_never_declared_docked_with_a_probe_short(seed: int) -> None:
+    """The trial that once reported ``false_docked`` (a probe 1.2 cm from its back stop when
+    DOCKED was declared): rendered camera and ORB in the loop, hold shortened to 5 s."""
+    from sim.trial import TrialOptions, run_trial
+
+    cfg = load_config(None, overrides={"mission": {"hold_s": 5.0}})
+    r = run_trial(cfg, TrialOptions(seed=seed, perturbation=False))
+    assert r["outcome"] == "DOCKED"
+    assert r["seated_at_declare"] is True
+    assert not r["false_docked"]
+    assert r["docked_source"] == "camera"
+    assert r["stopped_by"] == "mission"
+    assert r["provenance"]["config_sha256"] and r["profile"] == "nominal"
