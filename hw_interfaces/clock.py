@@ -32,8 +32,12 @@ class BoardClock:
         TIMESYNC round trips kept for the shortest-trip choice.
     """
 
-    def __init__(self, reboot_jump_s: float = 1.0, window: int = 8) -> None:
+    def __init__(
+        self, reboot_jump_s: float = 1.0, window: int = 8, max_future_s: float = 0.5
+    ) -> None:
         self.reboot_jump_s = float(reboot_jump_s)
+        self.max_future_s = float(max_future_s)
+        self.future_stamps = 0
         self.offset_s: float | None = None
         self.reboots = 0
         self.timesyncs = 0
@@ -41,14 +45,21 @@ class BoardClock:
         self._last_board_s: dict[str, float] = {}
         self._trips: deque[tuple[float, float]] = deque(maxlen=window)  # (rtt, offset)
 
-    def observe(self, board_s: float, companion_s: float, stream: str = "") -> bool:
+    def observe(self, board_s: float, companion_s: float, stream: str = "") -> str:
         """Stamp ``board_s`` of a message of ``stream`` (its type) received at
-        ``companion_s``; True if it reveals a reboot.
+        ``companion_s``: ``"ok"``, ``"reboot"`` (it reveals one) or ``"future"``.
 
         Stamps of the same stream only move forward on a running board, so one that steps
         back by more than ``reboot_jump_s`` is a reboot. Stamps older than their receipt
         (a USBL fix stamped at its ping) never lower the envelope, so any message may be fed.
+        A stamp that, mapped with the current offset, lies more than ``max_future_s`` ahead
+        of its receipt is impossible (a corrupted or forged field): it is reported and changes
+        nothing, so one bad stamp cannot drag the clock.
         """
+        d = companion_s - board_s
+        if self.offset_s is not None and d < self.offset_s - self.max_future_s:
+            self.future_stamps += 1
+            return "future"
         rebooted = False
         last = self._last_board_s.get(stream)
         if last is not None and board_s < last - self.reboot_jump_s:
@@ -58,11 +69,10 @@ class BoardClock:
             self._last_board_s.clear()
             rebooted = True
         self._last_board_s[stream] = board_s
-        d = companion_s - board_s
         self._envelope = d if self._envelope is None else min(self._envelope, d)
         if not self._trips:
             self.offset_s = self._envelope
-        return rebooted
+        return "reboot" if rebooted else "ok"
 
     def timesync(self, sent_s: float, board_s: float, received_s: float) -> None:
         """A TIMESYNC round trip: sent at ``sent_s``, the board's time ``board_s``, back at
@@ -85,6 +95,7 @@ class BoardClock:
             "offset_s": self.offset_s,
             "reboots": self.reboots,
             "timesyncs": self.timesyncs,
+            "future_stamps": self.future_stamps,
             "best_rtt_s": best_rtt,
         }
 

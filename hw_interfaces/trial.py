@@ -20,6 +20,8 @@ from typing import Any
 
 from iauv_toolbox.config import Config
 from iauv_toolbox.runtime.assembly import build_runner
+from iauv_toolbox.runtime.provenance import provenance
+from iauv_toolbox.runtime.recording import check_record_path, record_run
 from iauv_toolbox.runtime.report import jsonable, mission_report
 from iauv_toolbox.types import NedPose
 
@@ -47,6 +49,8 @@ class TrialOptions:
     """Telemetry log of the link; None = ``link.tlog`` in the output folder (if any)."""
     camera: bool | None = None
     """Read the camera stream; None = ``mavlink.camera.enabled``."""
+    record: str | None = None
+    """Record the run into this new MCAP file (``iauv replay`` replays it); None: no recording."""
 
 
 def _rough_fix(cfg: Config, opts: TrialOptions) -> NedPose:
@@ -77,6 +81,8 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
             "--perturbation is the tank's (iauv boards --perturbation), not the vehicle's"
         )
     rough = _rough_fix(cfg, opts)
+    if opts.record is not None:
+        check_record_path(opts.record)  # before the link opens, not after the mission
     wall0 = time.perf_counter()
     tlog = opts.tlog
     if tlog is None and out_dir is not None:
@@ -91,11 +97,15 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
             vehicle.set_mission_phase(mission.status.phase.value)
 
         runner.on_tick = on_tick
-        result = runner.run(rough)
+        result = record_run(
+            runner, rough, opts.record, source="mavlink", info={"connect": vehicle.link.url}
+        )
         vehicle.set_mission_phase(mission.status.phase.value)
         vehicle.announce_outcome(result.outcome.value)
         report = mission_report(cfg, result, runner, vehicle)
         report.update(
+            provenance=provenance(cfg),
+            docked_source=getattr(mission.status, "docked_source", None),
             seed=opts.seed,
             vehicle_backend="mavlink",
             rough_panel={

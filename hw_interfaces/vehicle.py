@@ -66,6 +66,7 @@ from .mavlink import (
     MAV_TYPE_ONBOARD_CONTROLLER,
     MAV_TYPE_SUBMARINE,
 )
+from .signing import read_key
 
 log = logging.getLogger(__name__)
 
@@ -102,12 +103,24 @@ class MavlinkVehicle:
         self.m = m
         self.lockstep = m.timing == "lockstep"
         self.codec = Codec(cfg)
+        sg = m.signing
+        key = read_key(sg.key_file) if sg.enabled and sg.key_file else None
         self.link = Link(
-            connect or m.connect, m.companion_system_id, m.companion_component_id, tlog
+            connect or m.connect,
+            m.companion_system_id,
+            m.companion_component_id,
+            tlog,
+            signing_key=key,
+            signing_state=sg.state_file("companion") if key is not None else None,
+            signing_link_id=sg.companion_link_id,
         )
+        del key
         self._thr = m.thruster_board
         self._boards = {b.component_id: b for b in m.boards}
-        self._clocks = {b.component_id: BoardClock(m.reboot_jump_s) for b in m.boards}
+        self._clocks = {
+            b.component_id: BoardClock(m.reboot_jump_s, max_future_s=m.plausible.max_future_s)
+            for b in m.boards
+        }
         self._source_of = {msg: b.component_id for b in m.boards for msg in b.sends}
         cam_board = m.board_for("CAMERA_IMAGE_CAPTURED")
         self._cam_comp = cam_board.component_id if cam_board is not None else self._thr.component_id
@@ -419,6 +432,9 @@ class MavlinkVehicle:
             clock = self._clocks[comp]
             if t == "HEARTBEAT":
                 if msg.type == MAV_TYPE_SUBMARINE or msg.type != MAV_TYPE_ONBOARD_CONTROLLER:
+                    if self.m.pin_peer and self.link.pinned is None:
+                        # the boards' endpoint: nobody else's readings are taken from now on
+                        self.link.pin(getattr(msg, "_link_address", None), msg.get_srcSystem())
                     self._heard[comp] = self.clock_s()
                     if comp == self._thr.component_id:
                         armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
@@ -449,7 +465,9 @@ class MavlinkVehicle:
                 continue
             if reading is None:
                 continue
-            clock.observe(reading.stamp_s, now, t)
+            if clock.observe(reading.stamp_s, now, t) == "future":
+                self.rejected["future_stamp"] += 1
+                continue
             if self._source_of.get(t) != comp:
                 self.unexpected_source[t] += 1
                 continue

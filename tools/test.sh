@@ -5,8 +5,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
 .venv/bin/python -m pip install -q -e '.[dev]'
+# MAVProxy (the interoperability test's router) without its GUI dependencies: they pull
+# opencv-python, which would shadow opencv-python-headless (REFERENCE §5); its runtime
+# dependencies are in the dev extra
+.venv/bin/python -m pip install -q --no-deps 'MAVProxy>=1.8.70'
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/mypy
 export MUJOCO_GL=egl
-.venv/bin/python -m pytest -n 2 "$@"
+.venv/bin/python -m pytest -n 2 --dist loadgroup "$@"

@@ -66,6 +66,7 @@ from iauv_toolbox.interfaces.measurements import (
     UsblMeasurement,
 )
 from iauv_toolbox.mission.outcomes import Phase
+from iauv_toolbox.runtime.provenance import provenance
 from iauv_toolbox.runtime.report import jsonable, pose_dict
 from iauv_toolbox.types import NedPose
 from sim.simulator import Simulator
@@ -75,6 +76,7 @@ from ..codec import Codec, custom_mode_to_phase, ms, usec
 from ..failsafe import FailsafeSet
 from ..link import Link, LinkError
 from ..mavlink import dialect
+from ..signing import SigningError, read_key
 from . import evaluation
 from .evaluation import PhaseChange, TruthLog
 
@@ -218,9 +220,20 @@ class BoardEmulator:
             cam = m.board_for("CAMERA_IMAGE_CAPTURED")
             self.cam_board = self.boards[cam.name] if cam is not None else self.thr
             try:
+                sg = m.signing
+                key = read_key(sg.key_file) if sg.enabled and sg.key_file else None
                 self.link = Link(
-                    self.e.connect, self.vehicle_id, self.thr.cfg.component_id, tlog=opts.tlog
+                    self.e.connect,
+                    self.vehicle_id,
+                    self.thr.cfg.component_id,
+                    tlog=opts.tlog,
+                    signing_key=key,
+                    signing_state=sg.state_file("boards") if key is not None else None,
+                    signing_link_id=sg.boards_link_id,
                 )
+                del key
+            except SigningError as err:
+                raise EmulatorStartError(f"mavlink.signing.key_file: {err}") from None
             except LinkError as err:
                 raise EmulatorStartError(f"--connect (mavlink.emulator.connect): {err}") from None
             except OSError as err:
@@ -576,6 +589,11 @@ class BoardEmulator:
         src_sys = msg.get_srcSystem()
         if src_sys == self.vehicle_id and msg.get_srcComponent() in self.by_id:
             return False  # one of our own (a router echoing)
+        if self.companion_heard:
+            # anything from the companion shows it is still there (for --exit-after-companion-
+            # lost-s, a wall-clock rule): in a slow lockstep run its 1 Hz heartbeats of
+            # simulated time can be seconds of wall time apart while its commands keep coming
+            self.companion_last_wall_s = self._wall()
         if t in ACTUATOR_MESSAGES:
             return self._actuator(msg)
         if t == "HEARTBEAT":
@@ -592,6 +610,9 @@ class BoardEmulator:
         if msg.type not in COMPANION_TYPES or msg.get_srcSystem() == self.vehicle_id:
             return
         now = self._wall()
+        if self.m.pin_peer and self.link is not None and self.link.pinned is None:
+            # the first companion heard is the one: nobody else is heard (or moves a thruster)
+            self.link.pin(getattr(msg, "_link_address", None), msg.get_srcSystem())
         if not self.companion_heard:
             self.companion_heard = True
             self.companion_first_wall_s = now
@@ -829,6 +850,7 @@ class BoardEmulator:
             else None
         )
         out: dict[str, Any] = {
+            "provenance": provenance(self.cfg),
             "timing": self.timing,
             "profile": self.profile,
             "seed": self.opts.seed,

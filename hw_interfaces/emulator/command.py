@@ -22,6 +22,8 @@ EXIT_ERROR = 2
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``boards`` sub-command to the ``iauv`` parser."""
+    from iauv_toolbox.commands._common import add_perturbation_args
+
     p = sub.add_parser(
         "boards",
         help="emulate the vehicle's boards over MAVLink with the simulator behind them",
@@ -47,7 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "per actuator command (overrides mavlink.timing)",
     )
     p.add_argument(
-        "--profile",
+        "--board-profile",
+        dest="profile",
         choices=("plain", "ardusub"),
         help="board behaviour: 'ardusub' takes RC overrides only from mavlink.gcs_system_id "
         "(overrides mavlink.emulator.profile)",
@@ -63,17 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="start pose: north, east, down [m] and yaw [deg] (default: the seeded random "
         "start of iauv dock)",
     )
-    g = p.add_mutually_exclusive_group()
-    g.add_argument(
-        "--perturbation",
-        dest="perturbation",
-        action="store_true",
-        default=None,
-        help="switch the §7 perturbation thruster on",
-    )
-    g.add_argument(
-        "--no-perturbation", dest="perturbation", action="store_false", help="switch it off"
-    )
+    add_perturbation_args(p)
     p.add_argument(
         "--no-camera", action="store_true", help="render no camera frames, serve no stream"
     )
@@ -111,7 +104,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="at simulated time AT_S the board falls silent for DOWN_S (default 0.5 s), then "
         "its clock restarts from the reboot; repeatable",
     )
-    p.add_argument("--tlog", metavar="FILE", help="append every frame sent and received here")
+    p.add_argument(
+        "--key-file",
+        metavar="FILE",
+        help="sign the link with the 32-byte key in FILE (iauv keygen makes one; overrides "
+        "mavlink.signing.key_file and switches signing on)",
+    )
+    p.add_argument(
+        "--tlog",
+        metavar="FILE",
+        help="telemetry log of the whole link (default: link.tlog in --out; 'none' for none)",
+    )
     p.add_argument("--out", default="runs/boards", help="output folder (default: runs/boards)")
     p.set_defaults(func=run)
 
@@ -161,6 +164,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         mav["emulator"] = emu
     if args.timing is not None:
         mav["timing"] = args.timing
+    if args.key_file is not None:
+        mav["signing"] = {"enabled": True, "key_file": args.key_file}
     return {"mavlink": mav} if mav else {}
 
 
@@ -220,7 +225,9 @@ def run(args: argparse.Namespace) -> int:
         start=start,
         reboots=tuple(Reboot(b, at, down) for b, at, down in reboots),
         exit_after_companion_lost_s=args.exit_after_companion_lost_s,
-        tlog=args.tlog,
+        tlog=None
+        if args.tlog == "none"
+        else (args.tlog if args.tlog is not None else out / "link.tlog"),
     )
     emu: BoardEmulator | None = None
     old: dict[signal.Signals, Any] = {}

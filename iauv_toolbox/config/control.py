@@ -68,13 +68,21 @@ def _pose_gains() -> AxisGains:
 
 def _velocity_gains() -> AxisGains:
     # Inner loop on G = 1 / ((m + m_a) s (0.2 s + 1)) at rest (the feed-forward carries the
-    # damping): kp 500 N s/m -> crossover ~3 rad/s, 45 deg phase margin, 20 dB gain margin;
-    # a 20 N sway step gives ~3 cm peak error (linear model). Yaw: 200 N m s/rad, 84 deg, 16 dB;
-    # its integral may use nearly all of the ~49 N m yaw authority.
+    # damping), PI with ti 2 s. Surge and heave kp 300 N s/m -> crossover ~2 rad/s, 51 deg
+    # phase margin and 25 dB gain margin with the 25 ms of the 20 Hz sample-and-hold, 45 deg /
+    # 15 dB with 60 ms more of compute latency; sway 350 (2.2 rad/s, 50 / 42 deg) keeps a 20 N
+    # lateral step under 5 cm (at 300 it peaks at 5.2 cm). All three were 500 (3 rad/s, 45 deg,
+    # 35 deg with the latency): with the
+    # EKF's velocity lag on top, that held still in the simulator only while simulated time
+    # stood still for the computation. Across a real-time MAVLink link, or with 60 ms of
+    # sim.plant.compute_latency_s, the pre-docking hold settled into a +-1-5 cm limit cycle of
+    # ~2.5 s and never met its 2 cm / 2 cm/s settle test; now it docks with 0, 60 and 100 ms
+    # of latency. Yaw: 200 N m s/rad, 84 deg, 16 dB; its integral may use nearly all of
+    # the ~49 N m yaw authority.
     return AxisGains(
-        surge=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
-        sway=PidGains(kp=500.0, ti_s=2.0, integral_limit=80.0),
-        heave=PidGains(kp=500.0, ti_s=2.0, integral_limit=100.0),
+        surge=PidGains(kp=300.0, ti_s=2.0, integral_limit=100.0),
+        sway=PidGains(kp=350.0, ti_s=2.0, integral_limit=80.0),
+        heave=PidGains(kp=300.0, ti_s=2.0, integral_limit=100.0),
         yaw=PidGains(kp=200.0, ti_s=0.5, integral_limit=45.0),
     )
 

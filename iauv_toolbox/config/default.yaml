@@ -860,7 +860,7 @@ control:
       # Surge (body x; in the pose loop: x in the yaw frame).
       surge:
         # Proportional gain [loop output unit per error unit, see the module docstring].
-        kp: 500.0
+        kp: 300.0
         # Integral time [s]; 0 disables the integral term.
         ti_s: 2.0
         # Derivative time [s] (the derivative acts on the measurement, not the error).
@@ -872,7 +872,7 @@ control:
       # Sway (body y; in the pose loop: y in the yaw frame).
       sway:
         # Proportional gain [loop output unit per error unit, see the module docstring].
-        kp: 500.0
+        kp: 350.0
         # Integral time [s]; 0 disables the integral term.
         ti_s: 2.0
         # Derivative time [s] (the derivative acts on the measurement, not the error).
@@ -884,7 +884,7 @@ control:
       # Heave (body z; in the pose loop: depth).
       heave:
         # Proportional gain [loop output unit per error unit, see the module docstring].
-        kp: 500.0
+        kp: 300.0
         # Integral time [s]; 0 disables the integral term.
         ti_s: 2.0
         # Derivative time [s] (the derivative acts on the measurement, not the error).
@@ -1330,8 +1330,10 @@ mavlink:
   lockstep_resend_s: 0.25
   # Rate of the companion's (and the boards') HEARTBEAT [Hz].
   heartbeat_hz: 1.0
-  # A board whose heartbeat has not been heard this long is lost (3 missed 1 Hz beats) [s].
-  board_heartbeat_timeout_s: 3.0
+  # A board whose heartbeat has not been heard this long is lost: 5 missed 1 Hz beats, the
+  # convention of ArduSub's failsafes (REFERENCE §5); 3 would end a mission on a link losing
+  # 20 % of its packets about once per half minute [s].
+  board_heartbeat_timeout_s: 5.0
   # Wait this long (wall) for every board's first heartbeat and for arming before giving up [s].
   link_timeout_s: 10.0
   # TIMESYNC exchanges per second per board for the clock offset (0 = off) [Hz].
@@ -1418,8 +1420,10 @@ mavlink:
     # time) [s].
     command_timeout_s: 1.0
     # Failsafe: companion heartbeat not heard for this long -> thrusters neutral and disarmed
-    # (latched until re-armed) (lockstep: simulated time) [s].
-    companion_heartbeat_timeout_s: 3.0
+    # (latched until re-armed) (lockstep: simulated time). 5 s is ArduSub's GCS failsafe: five
+    # missed 1 Hz beats, which a link losing 20 % of its packets misses once in ~3000 windows,
+    # three (3 s) once in 125 [s].
+    companion_heartbeat_timeout_s: 5.0
     # Address the MJPEG camera stream is served on (loopback) [-].
     video_host: 127.0.0.1
     # Port of the MJPEG camera stream (0 = any free port) [-].

@@ -189,9 +189,11 @@ class EmulatorConfig(StrictModel):
     command_timeout_s: float = Field(1.0, gt=0, le=1.0)
     """Failsafe: no actuator command for this long -> thrusters neutral (lockstep: simulated
     time) [s]."""
-    companion_heartbeat_timeout_s: float = Field(3.0, gt=0)
+    companion_heartbeat_timeout_s: float = Field(5.0, gt=0)
     """Failsafe: companion heartbeat not heard for this long -> thrusters neutral and disarmed
-    (latched until re-armed) (lockstep: simulated time) [s]."""
+    (latched until re-armed) (lockstep: simulated time). 5 s is ArduSub's GCS failsafe: five
+    missed 1 Hz beats, which a link losing 20 % of its packets misses once in ~3000 windows,
+    three (3 s) once in 125 [s]."""
     video_host: str = "127.0.0.1"
     """Address the MJPEG camera stream is served on (loopback) [-]."""
     video_port: int = Field(8554, ge=0, le=65535)
@@ -250,8 +252,10 @@ class MavlinkConfig(StrictModel):
     this long (wall) [s]."""
     heartbeat_hz: float = Field(1.0, gt=0, le=10)
     """Rate of the companion's (and the boards') HEARTBEAT [Hz]."""
-    board_heartbeat_timeout_s: float = Field(3.0, gt=0)
-    """A board whose heartbeat has not been heard this long is lost (3 missed 1 Hz beats) [s]."""
+    board_heartbeat_timeout_s: float = Field(5.0, gt=0)
+    """A board whose heartbeat has not been heard this long is lost: 5 missed 1 Hz beats, the
+    convention of ArduSub's failsafes (REFERENCE §5); 3 would end a mission on a link losing
+    20 % of its packets about once per half minute [s]."""
     link_timeout_s: float = Field(10.0, gt=0)
     """Wait this long (wall) for every board's first heartbeat and for arming before giving up [s]."""
     timesync_hz: float = Field(1.0, ge=0, le=10)

@@ -102,9 +102,16 @@ def run_over_link(
     timeout_s: float = 400.0,
     on_running: Any = None,
     linger_s: float = 2.0,
+    middle: Any = None,
 ) -> LinkRun:
-    """``iauv boards`` and ``iauv dock --vehicle mavlink`` side by side; both reports."""
+    """``iauv boards`` and ``iauv dock --vehicle mavlink`` side by side; both reports.
+
+    ``middle(boards_port, companion_port)``, if given, starts a process between the two (a
+    fault proxy, MAVProxy) that listens where the boards send and forwards to where the
+    companion listens; it is stopped at the end.
+    """
     udp, video = free_port(), free_port(socket.SOCK_STREAM)
+    boards_port = free_port() if middle is not None else udp
     ov = json.loads(json.dumps(overlay))
     ov.setdefault("mavlink", {}).setdefault("camera", {})["source"] = (
         f"http://127.0.0.1:{video}/camera.mjpg"
@@ -113,7 +120,7 @@ def run_over_link(
     env = dict(os.environ, MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
     b_cmd = IAUV + [
         "boards", "--config", str(cfg_path), "--seed", str(seed),
-        "--connect", f"udpout:127.0.0.1:{udp}", "--video-port", str(video),
+        "--connect", f"udpout:127.0.0.1:{boards_port}", "--video-port", str(video),
         "--out", str(tmp / "boards"), "--exit-after-companion-lost-s", str(linger_s),
     ]  # fmt: skip
     if start is not None:
@@ -126,15 +133,20 @@ def run_over_link(
     ]  # fmt: skip
     d_cmd += dock_args or []
     with open(tmp / "boards.err", "w") as be, open(tmp / "dock.err", "w") as de:
+        mid = middle(boards_port, udp) if middle is not None else None
         boards = subprocess.Popen(b_cmd, env=env, stdout=subprocess.DEVNULL, stderr=be)
         dock = subprocess.Popen(d_cmd, env=env, stdout=subprocess.DEVNULL, stderr=de)
         try:
             if on_running is not None:
                 on_running(boards, dock)
             dock_rc = dock.wait(timeout=timeout_s)
-            boards_rc = boards.wait(timeout=60)
+            try:  # the boards leave 2 s after the companion (unless a router keeps beating)
+                boards_rc = boards.wait(timeout=linger_s + 8.0)
+            except subprocess.TimeoutExpired:
+                boards.send_signal(signal.SIGTERM)  # writes its report and exits
+                boards_rc = boards.wait(timeout=30)
         finally:
-            for p in (dock, boards):
+            for p in (dock, boards) + ((mid,) if mid is not None else ()):
                 if p.poll() is None:
                     p.send_signal(signal.SIGTERM)
                     try:
@@ -160,3 +172,42 @@ def wait_until(pred: Any, timeout_s: float, poll_s: float = 0.05) -> bool:
             return True
         time.sleep(poll_s)
     return bool(pred())
+
+
+def fault_proxy(tmp: Path, seed: int, **p: float) -> Any:
+    """A ``middle`` for :func:`run_over_link`: the seeded fault proxy (drop, corrupt,
+    truncate, absurd probabilities); its counters land in ``tmp/proxy.json``."""
+
+    def start(boards_port: int, companion_port: int) -> subprocess.Popen:
+        cmd = [
+            sys.executable, "-m", "hw_interfaces.fault_proxy",
+            "--listen", f"127.0.0.1:{boards_port}", "--forward", f"127.0.0.1:{companion_port}",
+            "--seed", str(seed), "--stats", str(tmp / "proxy.json"),
+        ]  # fmt: skip
+        for k, v in p.items():
+            cmd += [f"--{k}", str(v)]
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(0.5)  # bound before the boards send
+        return proc
+
+    return start
+
+
+def mavproxy(tmp: Path) -> Any:
+    """A ``middle``: MAVProxy (headless) routing between the boards and the companion."""
+
+    def start(boards_port: int, companion_port: int) -> subprocess.Popen:
+        exe = Path(sys.executable).with_name("mavproxy.py")
+        cmd = [
+            sys.executable, str(exe), f"--master=udpin:127.0.0.1:{boards_port}",
+            f"--out=udpout:127.0.0.1:{companion_port}", "--daemon", "--non-interactive",
+            "--state-basedir", str(tmp / "mavproxy"), "--logfile", str(tmp / "mavproxy.tlog"),
+        ]  # fmt: skip
+        (tmp / "mavproxy").mkdir(exist_ok=True)
+        proc = subprocess.Popen(
+            cmd, stdout=open(tmp / "mavproxy.out", "w"), stderr=subprocess.STDOUT, cwd=tmp
+        )
+        time.sleep(2.0)  # MAVProxy loads its modules before it binds
+        return proc
+
+    return start

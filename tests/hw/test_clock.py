@@ -46,10 +46,21 @@ def test_a_reboot_restarts_the_mapping_instead_of_making_everything_old() -> Non
         clk.observe(0.05 * k, 50.0 + 0.05 * k, "ATTITUDE")
     assert clk.offset_s == pytest.approx(50.0)
     # the board reboots at companion time 55 s: its time restarts at 0
-    rebooted = clk.observe(0.0, 55.2, "ATTITUDE")
-    assert rebooted and clk.reboots == 1
+    assert clk.observe(0.0, 55.2, "ATTITUDE") == "reboot"
+    assert clk.reboots == 1
     for k in range(1, 40):
         clk.observe(0.05 * k, 55.2 + 0.05 * k, "ATTITUDE")
     # later stamps map onto "now", not 50 s into the past
     assert clk.to_companion(1.0) == pytest.approx(56.2, abs=1e-9)
     assert clk.reboots == 1
+
+
+def test_one_stamp_from_the_future_cannot_drag_the_clock() -> None:
+    """A corrupted or forged stamp an hour ahead is refused and leaves the offset alone."""
+    clk = BoardClock(max_future_s=0.5)
+    for k in range(20):
+        assert clk.observe(0.05 * k, 3.0 + 0.05 * k, "ATTITUDE") == "ok"
+    assert clk.observe(1.0 + 3600.0, 4.0, "ATTITUDE") == "future"
+    assert clk.offset_s == pytest.approx(3.0)
+    assert clk.observe(1.05, 4.05, "ATTITUDE") == "ok"
+    assert clk.future_stamps == 1 and clk.reboots == 0

@@ -54,7 +54,11 @@ def test_lockstep_run_matches_the_in_process_run(
     ref = _in_process(controller, seed)
     assert run.dock, f"no companion report; stderr: {run.dock_stderr[-2000:]}"
     assert run.boards, f"no emulator report; stderr: {run.boards_stderr[-2000:]}"
-    assert run.dock["outcome"] == ref["outcome"] == "DOCKED", (run.dock["outcome"], ref["outcome"])
+    why = (run.dock.get("phase_changes") or [{}])[-1].get("reason")
+    fs = run.dock.get("vehicle", {}).get("failsafes")
+    assert run.dock["outcome"] == ref["outcome"] == "DOCKED", (
+        run.dock["outcome"], ref["outcome"], why, fs, run.dock.get("loop"),
+    )  # fmt: skip
     assert run.dock_rc == 0
     # the companion's report holds only what the vehicle knows
     for key in ("docked", "false_docked", "prewaypoint_error", "localization_rmse_m", "collisions"):
@@ -71,3 +75,54 @@ def test_lockstep_run_matches_the_in_process_run(
     assert veh["link"]["bad_data"] == 0
     assert veh["camera"]["frames_read"] >= 0.9 * run.dock["frames"]
     assert run.dock["frames"] > 0 and run.dock["detections"] > 0.5 * run.dock["frames"]
+
+
+@pytest.mark.slow
+def test_the_other_message_set_docks_too(tmp_path: Path) -> None:
+    """ATTITUDE_QUATERNION, GLOBAL_VISION_POSITION_ESTIMATE (USBL), VISION_SPEED_ESTIMATE (DVL)
+    and normalised SET_ACTUATOR_CONTROL_TARGET with a remapped, partly reversed channel map,
+    on three boards: the same mission docks (lockstep)."""
+    cfg = load_config()
+    start, rough = short_start(cfg, 6)
+    overlay = {
+        "mission": {"hold_s": HOLD_S},
+        "mavlink": {
+            "timing": "lockstep",
+            "actuator_message": "SET_ACTUATOR_CONTROL_TARGET",
+            "channels": [
+                {"channel": 2},
+                {"channel": 1, "reversed": True},
+                {"channel": 4},
+                {"channel": 3},
+                {"channel": 8, "reversed": True},
+            ],
+            "boards": [
+                {
+                    "name": "thrusters",
+                    "component_id": 1,
+                    "thrusters": True,
+                    "sends": ["SCALED_PRESSURE2"],
+                },
+                {"name": "ahrs", "component_id": 200, "sends": ["ATTITUDE_QUATERNION"]},
+                {
+                    "name": "nav",
+                    "component_id": 158,
+                    "sends": [
+                        "VISION_SPEED_ESTIMATE",
+                        "GLOBAL_VISION_POSITION_ESTIMATE",
+                        "GPS_RAW_INT",
+                        "CAMERA_IMAGE_CAPTURED",
+                    ],
+                },
+            ],
+        },
+    }
+    run = run_over_link(tmp_path, 6, overlay, start, rough, boards_args=["--no-perturbation"])
+    assert run.dock.get("outcome") == "DOCKED", (run.dock.get("outcome"), run.dock_stderr[-1500:])
+    b = run.boards
+    assert b["docked"] is True and b["false_docked"] is False and b["collisions"] == 0
+    got = run.dock["vehicle"]["readings"]
+    for msg in ("ATTITUDE_QUATERNION", "VISION_SPEED_ESTIMATE", "GLOBAL_VISION_POSITION_ESTIMATE"):
+        assert got.get(msg, 0) > 0, msg
+    assert b["counters"]["received"].get("SET_ACTUATOR_CONTROL_TARGET", 0) > 100
+    assert set(run.dock["vehicle"]["clocks"]) == {"thrusters", "ahrs", "nav"}

@@ -448,7 +448,7 @@ def test_ardusub_profile_takes_rc_overrides_only_from_the_gcs(
     """Profile "ardusub": the thruster board beats as ARDUPILOTMEGA; RC overrides from a
     system other than mavlink.gcs_system_id (255) and SET_ACTUATOR_CONTROL_TARGET are refused
     (counted, output neutral; each still a lockstep step), the GCS's override is applied."""
-    b = boards("--no-camera", "--timing", "lockstep", "--profile", "ardusub")
+    b = boards("--no-camera", "--timing", "lockstep", "--board-profile", "ardusub")
     b.wait_boards()
     assert b.of("HEARTBEAT", THR)[0].autopilot == dialect.MAV_AUTOPILOT_ARDUPILOTMEGA
     b.heartbeat()

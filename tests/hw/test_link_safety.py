@@ -5,7 +5,7 @@ items 1, 2 and 6), with both sides as real processes over loopback UDP.
 - the boards die (SIGKILL): the mission ends LINK_LOST, quickly, with its report written;
 - the companion freezes for 1.5 s (SIGSTOP): the boards' command timeout makes thrust neutral
   and recovers when commands resume; the mission goes on; SIGTERM then stops it safely;
-- the companion freezes for 4.5 s: the boards' companion-heartbeat failsafe disarms them
+- the companion freezes for 6.5 s: the boards' companion-heartbeat failsafe disarms them
   (latched); when the companion comes back it finds them disarmed and ends LINK_LOST;
 - a board reboots mid-mission: its clock restarts, nothing later looks old, the vehicle docks
   (in real time, the other timing mode's docking test).
@@ -27,6 +27,8 @@ from link_runs import run_over_link, short_start
 from iauv_toolbox.config import load_config
 
 pytestmark = pytest.mark.slow
+#: real-time runs share the two cores with whatever else runs: one of them at a time
+REALTIME = pytest.mark.xdist_group("realtime_link")
 
 
 def _thrust_changes(tmp: Path) -> np.ndarray:
@@ -62,6 +64,7 @@ def test_a_controller_exception_sends_neutral_to_the_boards_first(tmp_path: Path
     assert b["outcome"] == "STOPPED"  # the companion's STATUSTEXT reached the boards
 
 
+@REALTIME
 def test_boards_killed_mid_mission_end_it_link_lost(tmp_path: Path) -> None:
     cfg = load_config()
     start, rough = short_start(cfg, 8)
@@ -92,6 +95,7 @@ def test_boards_killed_mid_mission_end_it_link_lost(tmp_path: Path) -> None:
     assert fs["sensor_stale"] + fs["board_heartbeat_lost"] >= 1
 
 
+@REALTIME
 def test_short_outage_neutral_then_recovery_and_sigterm_stops_safely(tmp_path: Path) -> None:
     cfg = load_config()
     start, rough = short_start(cfg, 9)
@@ -99,7 +103,7 @@ def test_short_outage_neutral_then_recovery_and_sigterm_stops_safely(tmp_path: P
     def freeze(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
         time.sleep(8.0)
         os.kill(dock.pid, signal.SIGSTOP)
-        time.sleep(1.6)  # > command timeout (1 s), < heartbeat timeouts (3 s)
+        time.sleep(1.6)  # > command timeout (1 s), < heartbeat timeouts (5 s)
         os.kill(dock.pid, signal.SIGCONT)
         time.sleep(4.0)
         assert dock.poll() is None, "the mission went on after the outage"
@@ -118,12 +122,12 @@ def test_short_outage_neutral_then_recovery_and_sigterm_stops_safely(tmp_path: P
     d, b = run.dock, run.boards
     ev = [(e["name"], e["event"]) for e in b["failsafes"]["events"]]
     assert ("command_timeout", "trigger") in ev and ("command_timeout", "recovery") in ev
-    # the heartbeat failsafe fires only once the companion has left for good (3 s after SIGTERM)
+    # the heartbeat failsafe fires only once the companion has left for good (5 s after SIGTERM)
     left = b["companion"]["last_heard_sim_s"]
     assert not [
         e
         for e in b["failsafes"]["events"]
-        if e["name"] == "companion_heartbeat_lost" and e["t_s"] < left + 2.9
+        if e["name"] == "companion_heartbeat_lost" and e["t_s"] < left + 4.9
     ]
     assert d["outcome"] == "STOPPED" and d["stop"]["kind"] == "sigterm"
     assert run.dock_rc == 143
@@ -137,6 +141,7 @@ def test_short_outage_neutral_then_recovery_and_sigterm_stops_safely(tmp_path: P
     assert np.all(thrust[-1, 1:] == 0.0), "neutral at the end (SIGTERM, then disarm)"
 
 
+@REALTIME
 def test_long_outage_disarms_the_boards_until_re_armed(tmp_path: Path) -> None:
     cfg = load_config()
     start, rough = short_start(cfg, 10)
@@ -144,7 +149,7 @@ def test_long_outage_disarms_the_boards_until_re_armed(tmp_path: Path) -> None:
     def freeze(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
         time.sleep(6.0)
         os.kill(dock.pid, signal.SIGSTOP)
-        time.sleep(4.5)  # > the boards' companion heartbeat timeout (3 s)
+        time.sleep(6.5)  # > the boards' companion heartbeat timeout (5 s)
         os.kill(dock.pid, signal.SIGCONT)
 
     run = run_over_link(
@@ -168,6 +173,7 @@ def test_long_outage_disarms_the_boards_until_re_armed(tmp_path: Path) -> None:
     assert disarms and "failsafe" in disarms[0]["why"].lower() or "heartbeat" in disarms[0]["why"]
 
 
+@REALTIME
 def test_realtime_docks_across_the_link_through_a_sensor_board_reboot(tmp_path: Path) -> None:
     cfg = load_config()
     start, rough = short_start(cfg, 1)
@@ -187,3 +193,24 @@ def test_realtime_docks_across_the_link_through_a_sensor_board_reboot(tmp_path: 
     # would be dropped as too old
     assert d["vehicle"]["camera"]["frames_dropped_old"] <= 5
     assert d["detections"] > 0.8 * d["frames"]
+
+
+@REALTIME
+def test_frames_older_than_the_limit_are_dropped_and_never_detected(tmp_path: Path) -> None:
+    """With a frame age limit below the camera's own 50 ms latency every frame is too old by
+    the time the loop takes it: counted, and none reaches the detector."""
+    cfg = load_config()
+    start, rough = short_start(cfg, 11)
+
+    def stop_after(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
+        time.sleep(7.0)
+        dock.send_signal(signal.SIGTERM)
+
+    overlay = {"mavlink": {"camera": {"max_frame_age_s": 0.02}}}
+    run = run_over_link(tmp_path, 11, overlay, start, rough, on_running=stop_after)
+    d = run.dock
+    cam = d["vehicle"]["camera"]
+    assert cam["frames_read"] > 20, cam  # the stream ran at its 10 Hz
+    assert cam["frames_dropped_old"] >= cam["frames_read"] - 2, cam
+    assert d["frames"] <= 2 and d["detections"] <= 2
+    assert d["outcome"] == "STOPPED" and run.dock_rc == 143
