@@ -171,13 +171,11 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def _check_writable(out: Path) -> None:
     """Raise UsageError unless ``out`` can be created and written to."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write_test_{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as err:
-        raise UsageError(f"--out {str(out)!r} is not writable: {err.strerror or err}") from None
+    from iauv_toolbox.runtime.outputs import folder_problem
+
+    problem = folder_problem(out)
+    if problem is not None:
+        raise UsageError(f"--out {str(out)!r} {problem}")
 
 
 def _fail(msg: str) -> int:

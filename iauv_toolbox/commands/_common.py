@@ -3,15 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from ..config import Config, ConfigError, config_from_dict, load_config, read_yaml
 from ..config.root import _deep_merge
+from ..runtime.outputs import folder_problem
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
@@ -80,15 +78,5 @@ def check_out_dir(
             f"{flag} {str(out)!r} already holds {', '.join(existing)} of an earlier run; "
             "choose another folder or pass --force to replace them"
         )
-    created = not out.exists()
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".iauv-write-test-", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        if created:
-            with contextlib.suppress(OSError):
-                out.rmdir()
-        return f"{flag} {str(out)!r}: not writable ({err.strerror or err})"
-    return None
+    problem = folder_problem(out)
+    return None if problem is None else f"{flag} {str(out)!r}: {problem}"

@@ -345,18 +345,11 @@ CAMPAIGN_FILES = ("campaign_plan.json", "trials.jsonl", "campaign.json", "campai
 
 
 def _check_writable(out: Path) -> None:
-    import os
-    import tempfile
+    from .outputs import folder_problem
 
-    if out.exists() and not out.is_dir():
-        raise CampaignFolderError(f"{out}: exists and is not a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".iauv-write-test-", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        raise CampaignFolderError(f"{out}: not writable ({err.strerror or err})") from None
+    problem = folder_problem(out)
+    if problem is not None:
+        raise CampaignFolderError(f"{out}: {problem}")
 
 
 def open_campaign_folder(

@@ -425,9 +425,12 @@ def test_lockstep_camera_frames_are_announced_and_served_stamped(
     for _ in range(20):  # 1 s of simulated time: 10 frames at 10 Hz
         b.step()
     cap = b.of("CAMERA_IMAGE_CAPTURED")
-    assert [m.image_index for m in cap] == list(range(len(cap))) and len(cap) >= 9
+    # a running index and a 10 Hz exposure time (a datagram may be lost on a loaded machine's
+    # loopback, so the check is on each announcement received, not on their count alone)
+    idx = [m.image_index for m in cap]
+    assert idx[0] == 0 and idx == sorted(set(idx)) and len(cap) >= 8, idx
     assert all(m.get_srcComponent() == SEN for m in cap)
-    assert [m.time_boot_ms for m in cap[:3]] == [0, 100, 200]
+    assert all(m.time_boot_ms == 100 * m.image_index for m in cap)
     vc = cv2.VideoCapture(url, cv2.CAP_FFMPEG)
     try:
         ok, img = vc.read()
@@ -437,9 +440,10 @@ def test_lockstep_camera_frames_are_announced_and_served_stamped(
     decoded = read_stamp(np.asarray(img, dtype=np.uint8), CFG.vehicle.camera.height_px)
     assert decoded is not None
     _, stamp_us, index = decoded
-    assert index == cap[-1].image_index and stamp_us == cap[-1].time_boot_ms * 1000
-    r = b.report()
-    assert r["counters"]["video"]["frames_published"] == len(cap)
+    published = b.report()["counters"]["video"]["frames_published"]
+    assert published >= len(cap) and published >= idx[-1] + 1
+    # a client that connects late gets the latest frame, stamped with its exposure time
+    assert index == published - 1 and stamp_us == 100_000 * index
 
 
 def test_ardusub_profile_takes_rc_overrides_only_from_the_gcs(
@@ -447,8 +451,13 @@ def test_ardusub_profile_takes_rc_overrides_only_from_the_gcs(
 ) -> None:
     """Profile "ardusub": the thruster board beats as ARDUPILOTMEGA; RC overrides from a
     system other than mavlink.gcs_system_id (255) and SET_ACTUATOR_CONTROL_TARGET are refused
-    (counted, output neutral; each still a lockstep step), the GCS's override is applied."""
-    b = boards("--no-camera", "--timing", "lockstep", "--board-profile", "ardusub")
+    (counted, output neutral; each still a lockstep step), the GCS's override is applied.
+    Peer pinning is off here: with it on, another system id on the companion's address is an
+    impostor and never reaches the profile (tests/hw/test_link_faults.py)."""
+    b = boards(
+        "--no-camera", "--timing", "lockstep", "--board-profile", "ardusub",
+        overlay={"mavlink": {"pin_peer": False}},
+    )  # fmt: skip
     b.wait_boards()
     assert b.of("HEARTBEAT", THR)[0].autopilot == dialect.MAV_AUTOPILOT_ARDUPILOTMEGA
     b.heartbeat()

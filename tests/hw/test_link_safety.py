@@ -167,7 +167,11 @@ def test_long_outage_disarms_the_boards_until_re_armed(tmp_path: Path) -> None:
     assert ("companion_heartbeat_lost", "trigger") in ev
     assert ("companion_heartbeat_lost", "recovery") in ev  # heard again ...
     assert d["outcome"] == "LINK_LOST"  # ... but the boards stayed disarmed
-    assert "disarmed" in d["phase_changes"][-1]["reason"]
+    # the companion wakes to what its socket kept from the freeze: the boards' disarmed
+    # heartbeat, or (when the OS's receive buffer filled up and dropped the newest datagrams)
+    # readings seconds old; either is a lost link
+    why = d["phase_changes"][-1]["reason"]
+    assert "disarmed" in why or "stale" in why, why
     assert b["counters"]["actuator_commands"]["refused_unarmed"] > 0
     disarms = [a for a in b["arm_events"] if not a["armed"]]
     assert disarms and "failsafe" in disarms[0]["why"].lower() or "heartbeat" in disarms[0]["why"]

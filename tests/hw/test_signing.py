@@ -63,7 +63,8 @@ def test_unsigned_foreign_tampered_and_replayed_frames_are_rejected_and_counted(
         assert _types(rx) == ["HEARTBEAT"]
         # an unsigned impostor, and one signing with another key
         plain = Link(f"udpout:127.0.0.1:{port}", 1, 1)
-        plain.send(HB)
+        plain.send(HB)  # an unsigned heartbeat and an unsigned sensor message
+        plain.send(dialect.MAVLink(None).attitude_encode(1000, 0.5, 0.1, 1.0, 0.0, 0.0, 0.0))
         other = Link(
             f"udpout:127.0.0.1:{port}", 1, 1,
             signing_key=os.urandom(32), signing_state=tmp_path / "o.json",
@@ -85,7 +86,7 @@ def test_unsigned_foreign_tampered_and_replayed_frames_are_rejected_and_counted(
         got = _types(rx)
         assert got == ["HEARTBEAT"], got  # only the first copy of the captured frame
         c = rx.counters()["signing"]
-        assert c["rejected"] == {"unsigned": 2, "bad_signature": 2, "replayed": 1}, c
+        assert c["rejected"] == {"unsigned": 3, "bad_signature": 2, "replayed": 1}, c
         assert rx.counters()["bad_data"] == 0  # signature rejections are not line noise
         plain.close()
         other.close()
