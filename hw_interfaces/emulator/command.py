@@ -56,7 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "(overrides mavlink.emulator.profile)",
     )
     p.add_argument(
-        "--seed", type=int, default=0, help="seed of the start pose, sensors, perturbation"
+        "--seed",
+        type=_seed,
+        default=0,
+        help="seed of the start pose, sensors, perturbation (a whole number >= 0)",
     )
     p.add_argument(
         "--start",
@@ -117,6 +120,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--out", default="runs/boards", help="output folder (default: runs/boards)")
     p.set_defaults(func=run)
+
+
+def _seed(text: str) -> int:
+    """``--seed``: a whole number >= 0 (argparse names the flag when this raises)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{v} is negative; a seed is >= 0")
+    return v
 
 
 class UsageError(ValueError):

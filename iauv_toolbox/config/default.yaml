@@ -1272,6 +1272,9 @@ runtime:
       # The controller raises RuntimeError at its first step this long after the mission
       # started (vehicle clock); null = never. Exercises the safe stop: thrusters neutral first [s].
       controller_raises_after_s: null
+  # JPEG quality of the camera frames ``iauv dock --record`` writes; while recording, the
+  # stack sees the decoded JPEG, so that a replay is exact [-].
+  recording_jpeg_quality: 90
 # The vehicle's boards over MAVLink (``iauv dock --vehicle mavlink``, ``iauv boards``).
 mavlink:
   # pymavlink connection string of the companion (``iauv dock --connect`` overrides) [-].

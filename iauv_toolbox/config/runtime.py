@@ -87,3 +87,6 @@ class RuntimeConfig(StrictModel):
     """Random starts of simulated trials."""
     faults: FaultsConfig = FaultsConfig()
     """Fault injection (all off by default)."""
+    recording_jpeg_quality: int = Field(90, ge=30, le=100)
+    """JPEG quality of the camera frames ``iauv dock --record`` writes; while recording, the
+    stack sees the decoded JPEG, so that a replay is exact [-]."""

@@ -82,8 +82,8 @@ __all__ = [
 
 #: Format tag in the ``iauv.run`` metadata record; a reader refuses any other.
 FORMAT = "iauv_toolbox.recording/1"
-#: JPEG quality of the recorded camera frames [1-100]. A recording setting, not a tunable of
-#: any algorithm (the stack sees the decoded JPEG whatever it is).
+#: Default JPEG quality of recorded frames when no configuration is at hand; runs recorded by
+#: ``record_run`` use ``runtime.recording_jpeg_quality``.
 JPEG_QUALITY = 90
 
 #: Topic of each recorded stream.
@@ -951,7 +951,14 @@ def record_run(
     """
     if path is None:
         return runner.run(rough_panel, max_s)
-    rec = attach_recording(runner, path, rough_panel, source=source, info=info)
+    rec = attach_recording(
+        runner,
+        path,
+        rough_panel,
+        source=source,
+        info=info,
+        jpeg_quality=runner.cfg.runtime.recording_jpeg_quality,
+    )
     try:
         return runner.run(rough_panel, max_s)
     finally:
