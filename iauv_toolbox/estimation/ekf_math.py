@@ -15,6 +15,15 @@ Why not ``filterpy.kalman.update``: it takes a dense ``H``, forms dense ``(I - K
 the orientation innovation to +-pi, and it offers no way to gate on the innovation before
 committing. The update below is the same Joseph form (``P = (I-KH) P (I-KH)' + K R K'``);
 the tests check it against ``filterpy.kalman.update`` / ``predict`` on dense matrices.
+
+Cost. The states are small (n = 12 with one landmark) and numpy's per-call overhead (about a
+microsecond) dominates, so the functions keep the number of array operations low: the Joseph
+form is evaluated as one symmetric rank-2m correction (:func:`joseph_update`), the m x m
+innovation covariance is inverted through LAPACK's Cholesky routines (``np.linalg.inv`` costs
+ten times a 6 x 6 product in wrapper overhead), and 3 x 3 attitude algebra is built from Python
+floats. With many landmarks the n x n correction dominates; :func:`joseph_update_inplace`
+applies it to ``P`` in place with caller-owned work buffers, so no n x n temporary is allocated
+(fresh large allocations cost page faults that exceed the arithmetic).
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.linalg import lapack
 
 from ..geometry.rotations import matrix_to_rpy, rpy_to_matrix, skew
 
@@ -39,7 +49,11 @@ LANDMARK_DIM = 6
 POS = slice(0, 3)
 VEL = slice(3, 6)
 _I3 = np.eye(3)
+_I6 = np.eye(6)
 _Z3 = np.zeros((3, 3))
+_TWO_PI = 2.0 * math.pi
+_EYE = [np.eye(m) for m in range(10)]
+_W_ROW_SCALE = np.array([[0.5], [0.5], [0.5], [1.0], [1.0], [1.0]])
 
 Cols = IntArray | slice
 """State indices where an observation matrix is non-zero (a slice when contiguous: faster)."""
@@ -119,26 +133,45 @@ def predict(
     Returns
     -------
     x, P : predicted state and covariance (new arrays). Only the vehicle rows/columns change,
-    so the cost is O(n), not O(n^3).
+    so the arithmetic is O(n), not O(n^3) (the copies are O(n^2)).
     """
     x = x.copy()
     P = P.copy()
+    predict_inplace(x, P, R_wb, dt, q_psd, position_psd)
+    return x, P
+
+
+def predict_inplace(
+    x: FloatArray,
+    P: FloatArray,
+    R_wb: FloatArray,
+    dt: float,
+    q_psd: FloatArray,
+    position_psd: FloatArray | None = None,
+) -> None:
+    """:func:`predict` applied to ``x`` (n,) and ``P`` (n, n) in place (same arithmetic, so the
+    same result bit for bit); ``dt <= 0`` leaves them unchanged."""
     if dt <= 0.0:
-        return x, P
-    A, W = cv_jacobians(R_wb, dt)
+        return
+    A = _I6.copy()
+    Rdt = A[0:3, 3:6]
+    np.multiply(R_wb, dt, out=Rdt)  # A = [[I, R t], [0, I]] on [p, v]; landmarks: identity
     # eq. (3): p_k = p_{k-1} + R v_{k-1} t ; v_k = v_{k-1}; l_k = l_{k-1}
-    x[POS] += R_wb @ x[VEL] * dt
-    # eq. (5): P = A P A' + W Q W'  (block form: landmark block unchanged; Q = diag(q / dt),
-    # eq. 4, applied as a column scaling of W)
-    Pvv = A @ P[:6, :6] @ A.T + (W * (q_psd / dt)) @ W.T
+    x[POS] += Rdt @ x[VEL]
+    # eq. (5): P = A P A' + W Q W'. Only the vehicle rows/columns change: the top rows
+    # A P[:6, :] serve both the vehicle block (times A') and the vehicle-landmark block.
+    top = A @ P[:6]
+    # W = [R t^2/2; I t] = rows of A[:, 3:6] scaled by [t/2, t/2, t/2, t, t, t];
+    # Q = diag(q / dt) (eq. 4), applied as a column scaling of W
+    W = A[:, 3:6] * (_W_ROW_SCALE * dt)
+    Pvv = top[:, :6] @ A.T + (W * (q_psd / dt)) @ W.T
     if position_psd is not None:
-        Pvv[0:3, 0:3] += np.diag(position_psd * dt)
+        Pvv.reshape(-1)[0:15:7] += position_psd * dt  # diag(position_psd) t on the p block
     P[:6, :6] = 0.5 * (Pvv + Pvv.T)
     if P.shape[0] > VEHICLE_DIM:
-        Pvl = A @ P[:6, 6:]
+        Pvl = top[:, 6:]
         P[:6, 6:] = Pvl
         P[6:, :6] = Pvl.T
-    return x, P
 
 
 # --------------------------------------------------------------------------- update core
@@ -156,6 +189,18 @@ class Innovation:
     d2: float
 
 
+def spd_inverse(S: FloatArray) -> FloatArray:
+    """Inverse of a small symmetric positive-definite matrix (m, m) by Cholesky (LAPACK
+    ``dpotrf`` / ``dpotrs``); falls back to ``np.linalg.inv`` if ``S`` is not positive definite."""
+    c, info = lapack.dpotrf(S)
+    if info == 0:
+        m = S.shape[0]
+        inv, info = lapack.dpotrs(c, _EYE[m] if m < len(_EYE) else np.eye(m))
+        if info == 0:
+            return cast(FloatArray, inv)
+    return cast(FloatArray, np.linalg.inv(S))
+
+
 def innovation(
     P: FloatArray, y: FloatArray, cols: Cols, Hc: FloatArray | None, R: FloatArray
 ) -> Innovation:
@@ -168,15 +213,22 @@ def innovation(
     R : (m, m) measurement noise.
     """
     if Hc is None:
-        PHt = P[:, cols]  # P H' for a selection H
+        PHt = P[:, cols]  # P H' for a selection H (a view when cols is a slice)
         S = PHt[cols, :] + R
     else:
         PHt = P[:, cols] @ Hc.T  # P H'
         S = Hc @ PHt[cols, :] + R  # S = H P H' + R
     # m <= 6: one small inverse serves both the gate and the gain
-    S_inv = cast(FloatArray, np.linalg.inv(S))
+    S_inv = spd_inverse(S)
     d2 = float(y @ S_inv @ y)
     return Innovation(y=y, S=S, S_inv=S_inv, PHt=PHt, d2=d2)
+
+
+def _gain_and_correction(inn: Innovation) -> tuple[FloatArray, FloatArray]:
+    """Gain K = P H' S^-1 (eq. 7) and C = K S / 2 - P H' of the Joseph correction K C' + C K'."""
+    K = cast(FloatArray, inn.PHt @ inn.S_inv)  # eq. (7): K = P H' (H P H' + R)^-1
+    C = cast(FloatArray, (K @ inn.S) * 0.5 - inn.PHt)
+    return K, C
 
 
 def joseph_update(
@@ -189,19 +241,59 @@ def joseph_update(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Kalman update eq. (7)-(9) in Joseph form for a column-sparse H.
 
+    The Joseph form ``(I - K H) P (I - K H)' + K R K'`` expands, for any gain K, to
+    ``P - K (P H')' - (P H') K' + K S K'`` (``S = H P H' + R``), which is ``P + K C' + C K'``
+    with ``C = K S / 2 - P H'``: one rank-2m correction, O(n^2 m), exactly symmetric when P is,
+    and, like the product form, exact for the gain actually used (an error in K changes P only
+    at second order). ``cols``, ``Hc`` and ``R`` are carried in ``inn`` (P H', S); they stay in
+    the signature to name the model being applied.
+
     Returns
     -------
     x, P, K : posterior state (n,), covariance (n, n) (symmetric) and gain (n, m).
     """
-    K = cast(FloatArray, inn.PHt @ inn.S_inv)  # eq. (7): K = P H' (H P H' + R)^-1
+    K, C = _gain_and_correction(inn)
     x = x + K @ inn.y  # eq. (8): x = x + K (z - H x)
-    M = P - K @ inn.PHt.T  # (I - K H) P
-    # eq. (9) in Joseph form: P = (I - K H) P (I - K H)' + K R K'
-    #                          = M - (M H' - K R) K'
-    MHt = M[:, cols] if Hc is None else M[:, cols] @ Hc.T
-    P = M - (MHt - K @ R) @ K.T
-    P = 0.5 * (P + P.T)
-    return x, P, K
+    G = K @ C.T
+    # eq. (9) in Joseph form: P = P + K C' + C K' (two n x n arrays allocated, not three)
+    P_new = G + G.T  # exactly symmetric
+    P_new += P
+    return x, P_new, K
+
+
+class JosephWork:
+    """Work buffers of :func:`joseph_update_inplace` for a state of size ``n`` (grown on demand)."""
+
+    def __init__(self) -> None:
+        self._n = -1
+        self._G = np.empty((0, 0))
+        self._S = np.empty((0, 0))
+
+    def buffers(self, n: int) -> tuple[FloatArray, FloatArray]:
+        """Two (n, n) scratch arrays."""
+        if n != self._n:
+            self._G = np.empty((n, n))
+            self._S = np.empty((n, n))
+            self._n = n
+        return self._G, self._S
+
+
+def joseph_update_inplace(
+    x: FloatArray, P: FloatArray, inn: Innovation, work: JosephWork | None = None
+) -> FloatArray:
+    """:func:`joseph_update` applied to ``x`` (n,) and ``P`` (n, n) in place; returns K (n, m).
+
+    The same arithmetic, so the result equals :func:`joseph_update`'s bit for bit. ``work``
+    holds the two n x n scratch arrays between calls (none allocated per call).
+    """
+    K, C = _gain_and_correction(inn)
+    x += K @ inn.y  # eq. (8)
+    n = P.shape[0]
+    G, Sym = (work or JosephWork()).buffers(n)
+    np.matmul(K, C.T, out=G)
+    np.add(G, G.T, out=Sym)  # exactly symmetric
+    P += Sym  # eq. (9), Joseph form as P + K C' + C K'
+    return K
 
 
 def dense_H(cols: Cols, Hc: FloatArray | None, n: int) -> FloatArray:
@@ -213,11 +305,9 @@ def dense_H(cols: Cols, Hc: FloatArray | None, n: int) -> FloatArray:
     return H
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """a x b for 3-vectors (np.cross is slow for one pair)."""
-    a0, a1, a2 = a
-    b0, b1, b2 = b
-    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+def _floats(a: ArrayLike) -> list[float]:
+    """The elements of a 1-D array as Python floats (cheap to index and do scalar math on)."""
+    return cast(list[float], np.asarray(a, dtype=np.float64).tolist())
 
 
 # --------------------------------------------------------------------------- position, velocity
@@ -251,36 +341,52 @@ def dvl_measurement(
     -------
     z : (3,) body velocity of the centre [m/s];  R : (3, 3) its covariance [m^2/s^2].
     """
-    z = v_dvl - _cross(omega, lever_m)
-    # [r]x [r]x' = |r|^2 I - r r'
-    r2 = float(lever_m @ lever_m)
-    R = (sigma_v * sigma_v + sigma_omega * sigma_omega * r2) * _I3 - (
-        sigma_omega * sigma_omega
-    ) * np.outer(lever_m, lever_m)
+    w0, w1, w2 = _floats(omega)
+    r0, r1, r2 = _floats(lever_m)
+    z = v_dvl - np.array([w1 * r2 - w2 * r1, w2 * r0 - w0 * r2, w0 * r1 - w1 * r0])  # omega x r
+    # sigma_v^2 I + sigma_w^2 [r]x [r]x'  with  [r]x [r]x' = |r|^2 I - r r'
+    sw2 = sigma_omega * sigma_omega
+    d = sigma_v * sigma_v + sw2 * (r0 * r0 + r1 * r1 + r2 * r2)
+    a01, a02, a12 = -(sw2 * (r0 * r1)), -(sw2 * (r0 * r2)), -(sw2 * (r1 * r2))
+    R = np.array(
+        [
+            [d - sw2 * (r0 * r0), a01, a02],
+            [a01, d - sw2 * (r1 * r1), a12],
+            [a02, a12, d - sw2 * (r2 * r2)],
+        ]
+    )
     return z, R
 
 
 # --------------------------------------------------------------------------- attitude algebra
 
 
-def euler_rate_matrix(rpy: FloatArray) -> FloatArray:
+def _euler_rate_rows(rpy: list[float]) -> list[list[float]]:
+    _, th, ps = rpy
+    cps, sps = math.cos(ps), math.sin(ps)
+    cth, sth = math.cos(th), math.sin(th)
+    return [[cps * cth, -sps, 0.0], [sps * cth, cps, 0.0], [-sth, 0.0, 1.0]]
+
+
+def _euler_rate_inv_rows(rpy: ArrayLike) -> list[list[float]]:
+    _, th, ps = _floats(rpy)
+    cps, sps = math.cos(ps), math.sin(ps)
+    cth, tth = math.cos(th), math.tan(th)
+    return [[cps / cth, sps / cth, 0.0], [-sps, cps, 0.0], [cps * tth, sps * tth, 1.0]]
+
+
+def euler_rate_matrix(rpy: ArrayLike) -> FloatArray:
     """E(rpy) (3, 3) with omega_world = E @ d[roll, pitch, yaw] for R = Rz Ry Rx (ZYX).
 
     Columns: the roll axis R_z R_y e_x, the pitch axis R_z e_y and the yaw axis e_z.
     Singular at pitch = +-pi/2.
     """
-    _, th, ps = rpy
-    cps, sps = math.cos(ps), math.sin(ps)
-    cth, sth = math.cos(th), math.sin(th)
-    return np.array([[cps * cth, -sps, 0.0], [sps * cth, cps, 0.0], [-sth, 0.0, 1.0]])
+    return np.array(_euler_rate_rows(_floats(rpy)))
 
 
-def euler_rate_matrix_inv(rpy: FloatArray) -> FloatArray:
+def euler_rate_matrix_inv(rpy: ArrayLike) -> FloatArray:
     """E(rpy)^-1 (3, 3) in closed form: d[roll, pitch, yaw] = E^-1 @ omega_world."""
-    _, th, ps = rpy
-    cps, sps = math.cos(ps), math.sin(ps)
-    cth, tth = math.cos(th), math.tan(th)
-    return np.array([[cps / cth, sps / cth, 0.0], [-sps, cps, 0.0], [cps * tth, sps * tth, 1.0]])
+    return np.array(_euler_rate_inv_rows(rpy))
 
 
 def compose_orientation(
@@ -295,11 +401,12 @@ def compose_orientation(
     ``J_body`` = d rpy_w / d rpy_body (3, 3) and ``R_b`` (3, 3). ``E_att`` may pass
     ``euler_rate_matrix(att_rpy)`` if the caller has it.
     """
-    R_b = rpy_to_matrix(*rpy_body)
+    rb = _floats(rpy_body)
+    R_b = rpy_to_matrix(*rb)
     rpy_w = matrix_to_rpy(R_wb @ R_b)
     Ew_inv = euler_rate_matrix_inv(rpy_w)
     J_att = Ew_inv @ (euler_rate_matrix(att_rpy) if E_att is None else E_att)
-    J_body = Ew_inv @ R_wb @ euler_rate_matrix(rpy_body)
+    J_body = Ew_inv @ R_wb @ euler_rate_matrix(rb)
     return rpy_w, J_att, J_body, R_b
 
 
@@ -332,14 +439,20 @@ def detection_noise(
     Noise map ``U = [[I, 0, G_att_pos], [0, J_body, J_att]]`` on
     ``[d position_body, d rpy_body, d att]`` with covariance blkdiag(C_det, Sigma_att).
     """
-    N = np.empty((6, 6))
-    # T C T' with T = blkdiag(I, J_body), block by block
-    N[0:3, 0:3] = C_det[0:3, 0:3]
-    N[0:3, 3:6] = C_det[0:3, 3:6] @ J_body.T
-    N[3:6, 0:3] = N[0:3, 3:6].T
-    N[3:6, 3:6] = J_body @ C_det[3:6, 3:6] @ J_body.T
-    A = np.vstack((G_att_pos, J_att))  # (6, 3) attitude part
-    return N + A @ Sigma_att @ A.T
+    U = _U_TEMPLATE.copy()  # [[I, 0, .], [0, ., .]]
+    U[0:3, 6:9] = G_att_pos
+    U[3:6, 3:6] = J_body
+    U[3:6, 6:9] = J_att
+    N = _N_TEMPLATE.copy()
+    N[0:6, 0:6] = C_det
+    N[6:9, 6:9] = Sigma_att
+    # U blkdiag(C_det, Sigma_att) U'
+    return cast(FloatArray, U @ N @ U.T)
+
+
+_U_TEMPLATE = np.zeros((6, 9))
+_U_TEMPLATE[0:3, 0:3] = np.eye(3)
+_N_TEMPLATE = np.zeros((9, 9))
 
 
 def landmark_observation(
@@ -362,22 +475,38 @@ def landmark_observation(
     ``R' (l_p - p)`` and the composition.
     """
     o = landmark_offset(slot)
-    lp = x[o : o + 3]
-    d = lp - x[POS]
+    d = x[o : o + 3] - x[POS]
     Rt = R_wb.T
-    E_att = euler_rate_matrix(att_rpy)
-    rpy_w, J_att, J_body, _ = compose_orientation(att_rpy, R_wb, rpy_body, E_att)
+    # compose_orientation (R_w = R_wb R_b and the Jacobians of its rpy), written out so that
+    # the Jacobians land in the noise map U directly
+    rb = _floats(rpy_body)
+    rpy_w = matrix_to_rpy(R_wb @ rpy_to_matrix(*rb))
+    E_att = np.array(_euler_rate_rows(_floats(att_rpy)))
+    E_body = np.array(_euler_rate_rows(rb))
+    Ew_inv = np.array(_euler_rate_inv_rows(rpy_w))
+    # noise map U = [[I, 0, G], [0, J_body, J_att]] on [d position_body, d rpy_body, d att]
+    U = _U_TEMPLATE.copy()
+    np.matmul(Ew_inv @ R_wb, E_body, out=U[3:6, 3:6])  # J_body = E(rpy_w)^-1 R_wb E(rpy_b)
+    np.matmul(Ew_inv, E_att, out=U[3:6, 6:9])  # J_att = E(rpy_w)^-1 E(att)
+    # innovation noise from the attitude: z_pos - R(att)' d  with  d R' d / d att = R' [d]x E(att)
+    d0, d1, d2 = d.tolist()
+    minus_skew_d = np.array([[0.0, d2, -d1], [-d2, 0.0, d0], [d1, -d0, 0.0]])  # [-d]x
+    np.matmul(Rt @ minus_skew_d, E_att, out=U[0:3, 6:9])  # G = -R' [d]x E(att)
+    Nb = _N_TEMPLATE.copy()  # blkdiag(C_det, Sigma_att)
+    Nb[0:6, 0:6] = C_det
+    Nb[6:9, 6:9] = Sigma_att
+    R = U @ Nb @ U.T  # detection_noise(J_body, C_det, G, J_att, Sigma_att)
     h = np.concatenate((Rt @ d, x[o + 3 : o + 6]))
     z = np.concatenate((position_body, rpy_w))
     y = z - h
-    y[3:6] = (y[3:6] + np.pi) % (2.0 * np.pi) - np.pi  # wrap the orientation innovation to +-pi
+    ya = y[3:6]
+    ya += math.pi  # wrap the orientation innovation to +-pi
+    ya %= _TWO_PI
+    ya -= math.pi
     cols = _landmark_cols(o)
     Hc = _HC_LANDMARK.copy()  # eq. (15): [[-R', R', 0], [0, 0, I]] on [p, l_p, l_rpy]
-    Hc[0:3, 0:3] = -Rt
     Hc[0:3, 3:6] = Rt
-    # innovation noise from the attitude: z_pos - R(att)' d  with  d R' d / d att = R' [d]x E(att)
-    G = -(Rt @ skew(d) @ E_att)
-    R = detection_noise(J_body, C_det, G, J_att, Sigma_att)
+    np.negative(Rt, out=Hc[0:3, 0:3])
     return LandmarkObservation(z=z, h=h, y=y, cols=cols, Hc=Hc, R=R)
 
 
@@ -497,7 +626,9 @@ def wrap_landmark_angles(x: FloatArray) -> None:
     """Wrap every landmark's orientation into [-pi, pi) in place."""
     if x.shape[0] > VEHICLE_DIM:
         ang = x[VEHICLE_DIM:].reshape(-1, LANDMARK_DIM)[:, 3:]  # a view into x
-        ang[...] = (ang + np.pi) % (2.0 * np.pi) - np.pi
+        ang += math.pi
+        ang %= _TWO_PI
+        ang -= math.pi
 
 
 def as_matrix(a: ArrayLike, shape: tuple[int, int], name: str) -> FloatArray:

@@ -43,6 +43,11 @@ Behaviour
   camera detection, reordered packet) is applied at its own stamp by restoring a stored
   state and replaying (``cfg.replay``); older than the window it is rejected as too late.
   AHRS readings are stored by stamp and are not replayed (they are inputs).
+- Arithmetic: with numba installed the prediction and every update that passes its gate run
+  as compiled kernels (:mod:`~iauv_toolbox.estimation.ekf_kernels`, one call each, compiled
+  on first use and cached on disk); gated, reset and degenerate updates, and everything without
+  numba, take the numpy reference path of :mod:`~iauv_toolbox.estimation.ekf_math`. The two
+  agree to about 1e-15 relative per step (tests: 1e-9); ``compiled=False`` forces numpy.
 """
 
 from __future__ import annotations
@@ -51,6 +56,7 @@ import logging
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -83,15 +89,38 @@ from .gating import (
 )
 from .replay import AttitudeHistory, AttitudeSample, ReplayBuffer
 
+if TYPE_CHECKING:
+    from . import ekf_kernels as ek
+
 __all__ = ["EkfSlam", "LandmarkEstimate"]
+
+# Enum members as module constants: ``UpdateKind.DVL`` is a descriptor call in Python 3.11
+# (about 0.2 us), and the hot path compares kinds and outcomes dozens of times per step.
+_AHRS, _DVL, _DEPTH, _GPS, _USBL, _LANDMARK, _OTHER = (
+    UpdateKind.AHRS,
+    UpdateKind.DVL,
+    UpdateKind.DEPTH,
+    UpdateKind.GPS,
+    UpdateKind.USBL,
+    UpdateKind.LANDMARK,
+    UpdateKind.OTHER,
+)
+_APPLIED, _GATED, _RESET, _SKIPPED, _INVALID = (
+    Outcome.APPLIED,
+    Outcome.GATED,
+    Outcome.RESET,
+    Outcome.SKIPPED,
+    Outcome.INVALID,
+)
+_KIND_VALUE = {k: k.value for k in UpdateKind}
 
 _log = logging.getLogger(__name__)
 
 _RESET_STATES = {
-    UpdateKind.DVL: "velocity",
-    UpdateKind.DEPTH: "depth",
-    UpdateKind.GPS: "x, y",
-    UpdateKind.USBL: "x, y, z",
+    _DVL: "velocity",
+    _DEPTH: "depth",
+    _GPS: "x, y",
+    _USBL: "x, y, z",
 }
 _VEHICLE_KINDS = tuple(_RESET_STATES)
 
@@ -120,7 +149,8 @@ class _Candidate:
 class _State:
     """Everything the filter's estimate depends on (what a snapshot stores).
 
-    Arrays are never modified in place (the math returns new ones), so a copy shares them.
+    The live state's ``x`` and ``P`` are updated in place (no n x n array is allocated per
+    measurement), so :meth:`copy` copies them: a snapshot never shares them with the live state.
     """
 
     t: float = -math.inf
@@ -138,8 +168,8 @@ class _State:
     def copy(self) -> _State:
         return _State(
             self.t,
-            self.x,
-            self.P,
+            None if self.x is None else self.x.copy(),
+            None if self.P is None else self.P.copy(),
             list(self.ids),
             list(self.n_updates),
             list(self.first_seen),
@@ -150,13 +180,21 @@ class _State:
         )
 
 
+def _kernels() -> ek.Kernels | None:
+    """The numba kernels, or None without numba (imported here, on the first filter built:
+    importing numba costs about half a second)."""
+    from . import ekf_kernels
+
+    return ekf_kernels.load()
+
+
 _KINDS: dict[type, UpdateKind] = {
-    AhrsMeasurement: UpdateKind.AHRS,
-    DvlMeasurement: UpdateKind.DVL,
-    DepthMeasurement: UpdateKind.DEPTH,
-    GpsMeasurement: UpdateKind.GPS,
-    UsblMeasurement: UpdateKind.USBL,
-    PanelDetection: UpdateKind.LANDMARK,
+    AhrsMeasurement: _AHRS,
+    DvlMeasurement: _DVL,
+    DepthMeasurement: _DEPTH,
+    GpsMeasurement: _GPS,
+    UsblMeasurement: _USBL,
+    PanelDetection: _LANDMARK,
 }
 
 
@@ -171,11 +209,24 @@ class EkfSlam:
         ``cfg.vehicle``: the DVL mount (used when a reading carries no mount of its own).
     tank : TankConfig, optional
         ``cfg.tank``: positions outside it (plus ``sanity.bounds_margin_m``) are absurd.
+    compiled : bool, optional
+        Use the numba kernels of :mod:`~iauv_toolbox.estimation.ekf_kernels` for the prediction
+        and the updates that pass their gate (the same estimates to ~1e-15 relative per step;
+        several times faster). ``None`` (default): if numba is installed; ``False``: the numpy
+        reference path only; ``True``: required (``RuntimeError`` without numba).
     """
 
     def __init__(
-        self, cfg: EstimationConfig, vehicle: VehicleConfig, tank: TankConfig | None = None
+        self,
+        cfg: EstimationConfig,
+        vehicle: VehicleConfig,
+        tank: TankConfig | None = None,
+        *,
+        compiled: bool | None = None,
     ) -> None:
+        self._k = _kernels() if compiled is not False else None
+        if compiled and self._k is None:
+            raise RuntimeError("compiled=True needs numba (pip install 'numba>=0.59')")
         self.cfg = cfg
         self.vehicle = vehicle
         self._check = SanityChecker(cfg, tank)
@@ -184,20 +235,22 @@ class EkfSlam:
         self._Sigma_att = np.diag(np.square(np.array(cfg.ahrs_attitude_sigma_rad)))
         self._dvl_mount = np.array(vehicle.dvl_position_m, dtype=np.float64)
         self._usbl_head = np.array(cfg.usbl_transceiver_ned_m, dtype=np.float64)
-        self._gates = {
-            UpdateKind.GPS: cfg.gates.gps,
-            UpdateKind.DEPTH: cfg.gates.depth,
-            UpdateKind.USBL: cfg.gates.usbl,
-            UpdateKind.DVL: cfg.gates.dvl,
-            UpdateKind.LANDMARK: cfg.gates.landmark,
+        self._work = em.JosephWork()  # n x n scratch of the in-place update
+        self._gates = {  # floats: the compiled kernels are specialised on argument types
+            _GPS: float(cfg.gates.gps),
+            _DEPTH: float(cfg.gates.depth),
+            _USBL: float(cfg.gates.usbl),
+            _DVL: float(cfg.gates.dvl),
+            _LANDMARK: float(cfg.gates.landmark),
         }
+        self._dvl_sigmas = (float(cfg.dvl_sigma_m_s), float(cfg.ahrs_rate_sigma_rad_s))
         rc = cfg.recovery
         self._rules = {
-            UpdateKind.DVL: rc.dvl,
-            UpdateKind.DEPTH: rc.depth,
-            UpdateKind.GPS: rc.gps,
-            UpdateKind.USBL: rc.usbl,
-            UpdateKind.LANDMARK: rc.landmark,
+            _DVL: rc.dvl,
+            _DEPTH: rc.depth,
+            _GPS: rc.gps,
+            _USBL: rc.usbl,
+            _LANDMARK: rc.landmark,
         }
         self.reset()
 
@@ -224,6 +277,11 @@ class EkfSlam:
         self.stats.reset_log = type(self.stats.reset_log)(maxlen=self.cfg.recovery.log_length)
 
     # ------------------------------------------------------------------ public queries
+
+    @property
+    def compiled(self) -> bool:
+        """True if the numba kernels do the arithmetic (see the ``compiled`` parameter)."""
+        return self._k is not None
 
     @property
     def initialised(self) -> bool:
@@ -306,13 +364,13 @@ class EkfSlam:
         images go to the detector, whose :class:`PanelDetection` goes to
         :meth:`process_detection`.
         """
-        kind = _KINDS.get(type(m), UpdateKind.OTHER)
-        if kind is UpdateKind.OTHER:
+        kind = _KINDS.get(type(m), _OTHER)
+        if kind is _OTHER:
             what = "camera frames go to the detector" if isinstance(m, CameraFrame) else ""
             return self._reject(
                 kind,
                 getattr(m, "stamp_s", math.nan),
-                Outcome.SKIPPED,
+                _SKIPPED,
                 Rejection(
                     "unsupported", what or f"not a navigation measurement: {type(m).__name__}"
                 ),
@@ -320,25 +378,25 @@ class EkfSlam:
         stamp = getattr(m, "stamp_s", None)
         bad = self._check.stamp(stamp)
         if bad:
-            return self._reject(kind, math.nan, Outcome.INVALID, bad)
+            return self._reject(kind, math.nan, _INVALID, bad)
         t = float(stamp)  # type: ignore[arg-type]
         bad = self._sanity(kind, m)
         if bad:
-            return self._reject(kind, t, Outcome.INVALID, bad)
-        if kind is UpdateKind.AHRS:
+            return self._reject(kind, t, _INVALID, bad)
+        if kind is _AHRS:
             assert isinstance(m, AhrsMeasurement)
             self._att.add(t, np.asarray(m.rpy_rad, dtype=np.float64), m.rates_rad_s)
-            self.stats[kind].add(Outcome.APPLIED)
-            return UpdateResult(kind, Outcome.APPLIED, t)
+            self.stats[kind].add(_APPLIED)
+            return UpdateResult(kind, _APPLIED, t)
         return self._submit(kind, t, m)
 
     def process_detection(self, det: PanelDetection) -> UpdateResult:
         """Feed a panel detection (body frame); applied at ``det.stamp_s`` even if late."""
         if not isinstance(det, PanelDetection):
             return self._reject(
-                UpdateKind.LANDMARK,
+                _LANDMARK,
                 math.nan,
-                Outcome.INVALID,
+                _INVALID,
                 Rejection("wrong_type", f"expected PanelDetection, got {type(det).__name__}"),
             )
         return self.process(det)
@@ -356,16 +414,16 @@ class EkfSlam:
 
     def _sanity(self, kind: UpdateKind, m: object) -> Rejection | None:
         c = self._check
-        if kind is UpdateKind.AHRS:
+        if kind is _AHRS:
             return c.ahrs(m)  # type: ignore[arg-type]
-        if kind is UpdateKind.DVL:
+        if kind is _DVL:
             return c.dvl(m)  # type: ignore[arg-type]
-        if kind is UpdateKind.DEPTH:
+        if kind is _DEPTH:
             return c.depth(m)  # type: ignore[arg-type]
-        if kind is UpdateKind.GPS:
+        if kind is _GPS:
             last = self._s.last_depth[1] if self._s.last_depth else None
             return c.gps(m, last)  # type: ignore[arg-type]
-        if kind is UpdateKind.USBL:
+        if kind is _USBL:
             return c.usbl(m)  # type: ignore[arg-type]
         return c.detection(m)  # type: ignore[arg-type]
 
@@ -384,7 +442,7 @@ class EkfSlam:
             return self._reject(
                 kind,
                 t,
-                Outcome.INVALID,
+                _INVALID,
                 Rejection(
                     "time_jump",
                     f"stamp {t:.3f} s is {t - s.t:.1f} s ahead of the filter "
@@ -417,7 +475,7 @@ class EkfSlam:
         entry, _ = buf.insert(t, (kind, m))
         buf.drop_snapshots_after(snap.index)
         self._s = snap.state.copy()
-        result = UpdateResult(kind, Outcome.SKIPPED, t)
+        result = UpdateResult(kind, _SKIPPED, t)
         index = snap.index
         for e in buf.entries_from(snap.index):
             k, item = e.item
@@ -434,7 +492,7 @@ class EkfSlam:
                 if res.outcome != e.outcome:
                     self.stats[k].add(e.outcome, -1)
                     self.stats[k].add(res.outcome)
-                    if res.outcome is Outcome.RESET:
+                    if res.outcome is _RESET:
                         self._log_reset(res)
             e.outcome = res.outcome
             buf.maybe_snapshot(self._s.t, index, self._s.copy)
@@ -442,7 +500,7 @@ class EkfSlam:
 
     def _count(self, res: UpdateResult) -> None:
         self.stats[res.kind].add(res.outcome)
-        if res.outcome is Outcome.RESET:
+        if res.outcome is _RESET:
             self._log_reset(res)
         if res.code:
             self.stats.reasons[(res.kind.value, res.code)] += 1
@@ -467,8 +525,8 @@ class EkfSlam:
         s.streaks[key] = streak
         rule = self._rules[kind]
         if self.cfg.recovery.enabled and is_locked_out(streak, rule.min_gated, rule.min_duration_s):
-            if kind is UpdateKind.LANDMARK and not self._vehicle_healthy(s, t):
-                return UpdateResult(kind, Outcome.GATED, t, msg, "gate", d2), streak
+            if kind is _LANDMARK and not self._vehicle_healthy(s, t):
+                return UpdateResult(kind, _GATED, t, msg, "gate", d2), streak
             del s.streaks[key]
             lid = key.partition(":")[2]
             ev = ResetEvent(
@@ -481,8 +539,8 @@ class EkfSlam:
                 landmark_id=lid,
             )
             self._last_reset = ev
-            return UpdateResult(kind, Outcome.RESET, t, ev.reason, "lockout_reset", d2), streak
-        return UpdateResult(kind, Outcome.GATED, t, msg, "gate", d2), streak
+            return UpdateResult(kind, _RESET, t, ev.reason, "lockout_reset", d2), streak
+        return UpdateResult(kind, _GATED, t, msg, "gate", d2), streak
 
     def _vehicle_healthy(self, s: _State, t: float) -> bool:
         """No DVL / depth / GPS / USBL gate streak whose latest gated reading is more recent
@@ -498,7 +556,7 @@ class EkfSlam:
         self, s: _State, kind: UpdateKind, t: float, m: object, quiet: bool = False
     ) -> UpdateResult:
         """Apply one measurement to ``s`` (predicting to ``t`` first). Counts nothing."""
-        if kind is UpdateKind.DEPTH:
+        if kind is _DEPTH:
             assert isinstance(m, DepthMeasurement)
             s.last_depth = (t, float(m.depth_m))
         if s.x is None:
@@ -507,19 +565,22 @@ class EkfSlam:
         att = self._att.at(t)
         if att is None:
             return self._skip(kind, t, "no_attitude", "no AHRS reading at or before this stamp")
-        x, P = em.predict(s.x, s.P, att.R, t - s.t, self._q, self._qp)  # type: ignore[arg-type]
-        s.x, s.P, s.t = x, P, t
-        if kind is UpdateKind.DEPTH:
+        if self._k is not None:
+            self._k.predict(s.x, s.P, att.R, t - s.t, self._q, self._qp)  # eq. (2)-(5)
+        else:
+            em.predict_inplace(s.x, s.P, att.R, t - s.t, self._q, self._qp)  # type: ignore[arg-type]
+        s.t = t
+        if kind is _DEPTH:
             assert isinstance(m, DepthMeasurement)
             R = np.array([[self.cfg.depth_sigma_m**2]])
             z = np.array([float(m.depth_m)])
             return self._linear(s, kind, t, z, em.DEPTH_COLS, None, R)  # eq. (10)-(11), z only
-        if kind is UpdateKind.GPS:
+        if kind is _GPS:
             assert isinstance(m, GpsMeasurement)
             R = np.eye(2) * self.cfg.gps_sigma_m**2
             z = np.array([m.north_m, m.east_m])
             return self._linear(s, kind, t, z, em.GPS_COLS, None, R)  # eq. (10)-(11), x y only
-        if kind is UpdateKind.USBL:
+        if kind is _USBL:
             assert isinstance(m, UsblMeasurement)
             R = self._usbl_R(m.position_m)
             return self._linear(s, kind, t, m.position_m, em.USBL_COLS, None, R)  # eq. (10)-(11)
@@ -532,14 +593,14 @@ class EkfSlam:
                 "stale_ahrs",
                 f"AHRS attitude is {att.age_s:.2f} s old (> {self.cfg.ahrs_timeout_s} s)",
             )
-        if kind is UpdateKind.DVL:
+        if kind is _DVL:
             assert isinstance(m, DvlMeasurement)
             return self._dvl(s, t, m, att)
         assert isinstance(m, PanelDetection)
         return self._landmark(s, t, m, att)
 
     def _skip(self, kind: UpdateKind, t: float, code: str, msg: str) -> UpdateResult:
-        return UpdateResult(kind, Outcome.SKIPPED, t, msg, code)
+        return UpdateResult(kind, _SKIPPED, t, msg, code)
 
     def _usbl_R(self, p: FloatArray) -> FloatArray:
         rng = float(np.linalg.norm(p - self._usbl_head))
@@ -557,25 +618,30 @@ class EkfSlam:
         R: FloatArray,
     ) -> UpdateResult:
         assert s.x is not None and s.P is not None
+        gate = self._gates[kind]
+        if self._k is not None and Hc is None and isinstance(cols, slice):
+            status, d2 = self._k.selection_update(s.x, s.P, cols.start, z, R, gate)
+            if status == 1:  # applied; else nothing changed: the reference path below decides
+                s.streaks.pop(_KIND_VALUE[kind], None)
+                return UpdateResult(kind, _APPLIED, t, nis=d2)
         y = z - (s.x[cols] if Hc is None else Hc @ s.x[cols])  # y = z - H x
         inn = em.innovation(s.P, y, cols, Hc, R)
-        gate = self._gates[kind]
         if not passes_gate(inn.d2, gate):
             msg = f"innovation {np.round(y, 4).tolist()}: d2 = {inn.d2:.1f} > gate {gate}"
             res, _ = self._gated(s, kind, kind.value, t, inn.d2, msg)
-            if res.outcome is Outcome.RESET:
+            if res.outcome is _RESET:
                 assert Hc is None  # direct measurements only: the states are set from the reading
                 s.x, s.P = em.reinitialise(s.x, s.P, cols, z, R)
             return res
-        s.streaks.pop(kind.value, None)
-        s.x, s.P, _ = em.joseph_update(s.x, s.P, inn, cols, Hc, R)
-        return UpdateResult(kind, Outcome.APPLIED, t, nis=inn.d2)
+        s.streaks.pop(_KIND_VALUE[kind], None)
+        em.joseph_update_inplace(s.x, s.P, inn, self._work)  # eq. (7)-(9)
+        return UpdateResult(kind, _APPLIED, t, nis=inn.d2)
 
     def _try_initialise(self, s: _State, kind: UpdateKind, t: float, m: object) -> UpdateResult:
-        if kind not in (UpdateKind.GPS, UpdateKind.USBL):
+        if kind not in (_GPS, _USBL):
             return self._skip(kind, t, "not_initialised", "waiting for a position fix")
         v0 = self.cfg.initial_velocity_sigma_m_s**2
-        if kind is UpdateKind.GPS:
+        if kind is _GPS:
             assert isinstance(m, GpsMeasurement)
             if s.last_depth is None or t - s.last_depth[0] > self.cfg.init_depth_max_age_s:
                 return self._skip(kind, t, "no_depth", "GPS initialisation needs a recent depth")
@@ -594,26 +660,57 @@ class EkfSlam:
 
     def _dvl(self, s: _State, t: float, m: DvlMeasurement, att: AttitudeSample) -> UpdateResult:
         if not m.valid:
-            return self._skip(UpdateKind.DVL, t, "no_bottom_lock", "DVL reports no bottom lock")
-        lever = m.mount_m if m.mount_m.any() else self._dvl_mount
+            return self._skip(_DVL, t, "no_bottom_lock", "DVL reports no bottom lock")
+        lever = m.mount_m if any(m.mount_m.tolist()) else self._dvl_mount
+        if self._k is not None:
+            status, d2 = self._k.dvl_update(
+                s.x,
+                s.P,
+                m.velocity_m_s,
+                att.rates,
+                lever,
+                *self._dvl_sigmas,
+                self._gates[_DVL],
+            )
+            if status == 1:  # applied; else nothing changed: the reference path decides
+                s.streaks.pop(_KIND_VALUE[_DVL], None)
+                return UpdateResult(_DVL, _APPLIED, t, nis=d2)
         # eq. (12): the centre's velocity v = v_dvl - omega x r
         z, R = em.dvl_measurement(
             m.velocity_m_s, att.rates, lever, self.cfg.dvl_sigma_m_s, self.cfg.ahrs_rate_sigma_rad_s
         )
-        return self._linear(s, UpdateKind.DVL, t, z, em.DVL_COLS, None, R)
+        return self._linear(s, _DVL, t, z, em.DVL_COLS, None, R)
 
     def _landmark(
         self, s: _State, t: float, d: PanelDetection, att: AttitudeSample
     ) -> UpdateResult:
         assert s.x is not None and s.P is not None
-        kind = UpdateKind.LANDMARK
-        C = (
-            np.asarray(d.covariance, dtype=np.float64)
-            * self.cfg.landmarks.detection_covariance_scale
-        )
+        kind = _LANDMARK
+        C = np.asarray(d.covariance, dtype=np.float64)  # only read below
+        scale = self.cfg.landmarks.detection_covariance_scale
+        if scale != 1.0:
+            C = C * scale
         lid = d.landmark_id
         if lid in s.ids:
             k = s.ids.index(lid)
+            if self._k is not None:
+                status, d2 = self._k.landmark_update(
+                    s.x,
+                    s.P,
+                    em.landmark_offset(k),
+                    att.R,
+                    att.rpy,
+                    d.position_body_m,
+                    d.rpy_body_rad,
+                    C,
+                    self._Sigma_att,
+                    self._gates[kind],
+                )
+                if status == 1:  # applied, angles wrapped; else the reference path decides
+                    s.streaks.pop(f"landmark:{lid}", None)
+                    s.n_updates[k] += 1
+                    s.last_seen[k] = t
+                    return UpdateResult(kind, _APPLIED, t, nis=d2)
             ob = em.landmark_observation(
                 s.x, k, att.R, att.rpy, d.position_body_m, d.rpy_body_rad, C, self._Sigma_att
             )
@@ -623,7 +720,7 @@ class EkfSlam:
             if not passes_gate(inn.d2, gate):
                 msg = f"landmark {lid!r}: d2 = {inn.d2:.1f} > gate {gate}"
                 res, _ = self._gated(s, kind, key, t, inn.d2, msg)
-                if res.outcome is Outcome.RESET:
+                if res.outcome is _RESET:
                     l, G_p, N, _ = em.landmark_from_detection(
                         s.x, att.R, att.rpy, d.position_body_m, d.rpy_body_rad, C, self._Sigma_att
                     )
@@ -631,12 +728,11 @@ class EkfSlam:
                     s.last_seen[k] = t
                 return res
             s.streaks.pop(key, None)
-            x, P, _ = em.joseph_update(s.x, s.P, inn, ob.cols, ob.Hc, ob.R)
-            em.wrap_landmark_angles(x)
-            s.x, s.P = x, P
+            em.joseph_update_inplace(s.x, s.P, inn, self._work)  # eq. (7)-(9)
+            em.wrap_landmark_angles(s.x)
             s.n_updates[k] += 1
             s.last_seen[k] = t
-            return UpdateResult(kind, Outcome.APPLIED, t, nis=inn.d2)
+            return UpdateResult(kind, _APPLIED, t, nis=inn.d2)
         if len(s.ids) >= self.cfg.landmarks.max_landmarks:
             return self._skip(
                 kind, t, "landmark_limit", f"{len(s.ids)} landmarks mapped, {lid!r} not added"

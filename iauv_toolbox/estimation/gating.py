@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
+from scipy.linalg import lapack
 from scipy.stats import chi2
 
 from ..config.estimation import EstimationConfig
@@ -38,6 +39,10 @@ class UpdateKind(Enum):
     LANDMARK = "landmark"
     OTHER = "other"
 
+    # Members are singletons compared by identity: hash them by identity too (Enum's own
+    # __hash__ is Python code hashing the name, several hundred ns per dict lookup).
+    __hash__ = object.__hash__
+
 
 class Outcome(Enum):
     """What happened to one measurement."""
@@ -60,6 +65,8 @@ class Outcome(Enum):
     """Valid but unusable now: not initialised, stale AHRS, no bottom lock, landmark limit."""
     TOO_LATE = "too_late"
     """Older than the replay window."""
+
+    __hash__ = object.__hash__  # identity hash (see UpdateKind)
 
 
 @dataclass(frozen=True)
@@ -95,6 +102,10 @@ class UpdateResult:
         )
 
 
+_FIELD = {o: o.value for o in Outcome}
+"""KindStats field of each outcome."""
+
+
 @dataclass
 class KindStats:
     """Counters of one update type. ``replayed``: late arrivals applied at their stamp;
@@ -113,7 +124,8 @@ class KindStats:
     reapplied: int = 0
 
     def add(self, outcome: Outcome, n: int = 1) -> None:
-        setattr(self, outcome.value, getattr(self, outcome.value) + n)
+        name = _FIELD[outcome]  # (Enum.value is a Python-level property: slow in a hot path)
+        setattr(self, name, getattr(self, name) + n)
 
 
 @dataclass(frozen=True)
@@ -209,9 +221,25 @@ def _finite_vector(a: object, n: int, name: str) -> Rejection | None:
     v = np.asarray(a, dtype=np.float64) if not isinstance(a, np.ndarray) else a
     if v.shape != (n,):
         return Rejection("wrong_shape", f"{name} must have shape ({n},), has {v.shape}")
-    if not np.isfinite(v).all():
-        return Rejection("non_finite", f"{name} is not finite: {v.tolist()}")
+    if not math.isfinite(v @ v):  # NaN or inf in any element (finite readings are << 1e150)
+        if not np.isfinite(v).all():
+            return Rejection("non_finite", f"{name} is not finite: {v.tolist()}")
     return None
+
+
+def _finite3(a: object) -> bool:
+    """True for a float64 array of shape (3,) with finite elements (the common case, checked
+    without array operations); False means "look closer" (:func:`_finite_vector`)."""
+    if type(a) is not np.ndarray or a.shape != (3,) or a.dtype != np.float64:
+        return False
+    x, y, z = a.tolist()
+    return math.isfinite(x + y + z)  # NaN and inf propagate (a sum overflow is only "look closer")
+
+
+def _norm3(v: object) -> float:
+    """Euclidean norm of a finite 3-vector (``np.linalg.norm`` costs several microseconds)."""
+    x, y, z = np.asarray(v, dtype=np.float64).tolist()
+    return math.sqrt(x * x + y * y + z * z)
 
 
 def _finite_scalar(v: object, name: str) -> Rejection | None:
@@ -242,20 +270,22 @@ class SanityChecker:
         return _finite_scalar(stamp, "stamp_s")
 
     def ahrs(self, m: AhrsMeasurement) -> Rejection | None:
-        r = _finite_vector(m.rpy_rad, 3, "AHRS rpy_rad") or _finite_vector(
-            m.rates_rad_s, 3, "AHRS rates_rad_s"
-        )
-        if r:
-            return r
+        if not (_finite3(m.rpy_rad) and _finite3(m.rates_rad_s)):  # else: which one, and why
+            r = _finite_vector(m.rpy_rad, 3, "AHRS rpy_rad") or _finite_vector(
+                m.rates_rad_s, 3, "AHRS rates_rad_s"
+            )
+            if r:
+                return r
         s = self.cfg.sanity
-        if max(abs(m.rpy_rad[0]), abs(m.rpy_rad[1])) > s.ahrs_max_tilt_rad:
+        roll, pitch, yaw = np.asarray(m.rpy_rad, dtype=np.float64).tolist()
+        if max(abs(roll), abs(pitch)) > s.ahrs_max_tilt_rad:
             return Rejection(
                 "absurd_tilt",
-                f"AHRS roll/pitch {m.rpy_rad[:2].tolist()} rad beyond {s.ahrs_max_tilt_rad}",
+                f"AHRS roll/pitch {[roll, pitch]} rad beyond {s.ahrs_max_tilt_rad}",
             )
-        if abs(m.rpy_rad[2]) > 2.0 * math.pi:
-            return Rejection("absurd_yaw", f"AHRS yaw {m.rpy_rad[2]} rad outside +-2 pi")
-        if np.max(np.abs(m.rates_rad_s)) > s.ahrs_max_rate_rad_s:
+        if abs(yaw) > 2.0 * math.pi:
+            return Rejection("absurd_yaw", f"AHRS yaw {yaw} rad outside +-2 pi")
+        if max(map(abs, np.asarray(m.rates_rad_s).tolist())) > s.ahrs_max_rate_rad_s:
             return Rejection(
                 "absurd_rate",
                 f"AHRS rates {m.rates_rad_s.tolist()} rad/s beyond {s.ahrs_max_rate_rad_s}",
@@ -263,12 +293,13 @@ class SanityChecker:
         return None
 
     def dvl(self, m: DvlMeasurement) -> Rejection | None:
-        r = _finite_vector(m.velocity_m_s, 3, "DVL velocity_m_s") or _finite_vector(
-            m.mount_m, 3, "DVL mount_m"
-        )
-        if r:
-            return r
-        speed = float(np.linalg.norm(m.velocity_m_s))
+        if not (_finite3(m.velocity_m_s) and _finite3(m.mount_m)):
+            r = _finite_vector(m.velocity_m_s, 3, "DVL velocity_m_s") or _finite_vector(
+                m.mount_m, 3, "DVL mount_m"
+            )
+            if r:
+                return r
+        speed = _norm3(m.velocity_m_s)
         if speed > self.cfg.sanity.dvl_max_speed_m_s:
             return Rejection(
                 "absurd_speed",
@@ -306,25 +337,26 @@ class SanityChecker:
         return r or self._inside(m.position_m, slice(0, 3), "USBL")
 
     def detection(self, d: PanelDetection) -> Rejection | None:
-        r = (
-            _finite_vector(d.position_body_m, 3, "detection position_body_m")
-            or _finite_vector(d.rpy_body_rad, 3, "detection rpy_body_rad")
-            or _finite_scalar(d.stamp_s, "detection stamp_s")
-        )
+        if not (_finite3(d.position_body_m) and _finite3(d.rpy_body_rad)):
+            r = _finite_vector(d.position_body_m, 3, "detection position_body_m") or (
+                _finite_vector(d.rpy_body_rad, 3, "detection rpy_body_rad")
+            )
+            if r:
+                return r
+        r = _finite_scalar(d.stamp_s, "detection stamp_s")
         if r:
             return r
         C = np.asarray(d.covariance, dtype=np.float64)
         if C.shape != (6, 6):
             return Rejection("wrong_shape", f"detection covariance must be (6, 6), is {C.shape}")
-        if not np.isfinite(C).all():
+        c_max = float(np.abs(C).max())  # NaN propagates through max; inf stays inf
+        if not math.isfinite(c_max):
             return Rejection("non_finite", "detection covariance is not finite")
-        if float(np.abs(C - C.T).max()) > 1e-9 * max(1.0, float(np.abs(C).max())):
+        if not (C == C.T).all() and float(np.abs(C - C.T).max()) > 1e-9 * max(1.0, c_max):
             return Rejection("bad_covariance", "detection covariance is not symmetric")
-        try:
-            np.linalg.cholesky(C)  # succeeds iff (symmetric) C is positive definite
-        except np.linalg.LinAlgError:
+        if lapack.dpotrf(C)[1] != 0:  # Cholesky succeeds iff (symmetric) C is positive definite
             return Rejection("bad_covariance", "detection covariance is not positive definite")
-        rng = float(np.linalg.norm(d.position_body_m))
+        rng = _norm3(d.position_body_m)
         if rng > self.cfg.sanity.detection_max_range_m:
             return Rejection(
                 "absurd_range",

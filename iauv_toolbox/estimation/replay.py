@@ -60,7 +60,7 @@ class AttitudeHistory:
         self._t.insert(i, stamp_s)
         self._rpy.insert(i, rpy.copy())
         self._rates.insert(i, rates.copy())
-        self._R.insert(i, rpy_to_matrix(*rpy))
+        self._R.insert(i, rpy_to_matrix(*rpy.tolist()))
         cut = bisect.bisect_left(self._t, self._t[-1] - self.keep_s)
         if cut > 1:
             k = cut - 1  # keep one reading older than the horizon to hold from
@@ -182,9 +182,10 @@ class ReplayBuffer(Generic[S]):
         """Keep ``window_s`` of history: drop older snapshots (but one) and entries before it."""
         horizon = now_s - self.window_s
         keep_from = 0
-        for k, s in enumerate(self.snapshots):
-            if s.stamp_s <= horizon:
-                keep_from = k
+        for k, s in enumerate(self.snapshots):  # in stamp order: stop at the first newer one
+            if s.stamp_s > horizon:
+                break
+            keep_from = k
         over = len(self.entries) - self.max_entries
         if over > 0:  # hard cap: move the restart point forward far enough
             for k in range(keep_from, len(self.snapshots)):

@@ -59,9 +59,10 @@ def matrix_to_rpy(R: ArrayLike) -> FloatArray:
     M = np.asarray(R, dtype=np.float64)
     if M.shape != (3, 3):
         raise ValueError(f"R must be (3, 3), is {M.shape}")
-    pitch = -math.asin(max(-1.0, min(1.0, M[2, 0])))
-    roll = math.atan2(M[2, 1], M[2, 2])
-    yaw = math.atan2(M[1, 0], M[0, 0])
+    (m00, _, _), (m10, _, _), (m20, m21, m22) = M.tolist()  # Python floats: cheaper to index
+    pitch = -math.asin(max(-1.0, min(1.0, m20)))
+    roll = math.atan2(m21, m22)
+    yaw = math.atan2(m10, m00)
     return np.array([roll, pitch, yaw])
 
 
