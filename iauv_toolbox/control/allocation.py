@@ -57,12 +57,20 @@ def max_step(f: FloatArray, g: FloatArray, f_min: FloatArray, f_max: FloatArray)
     return max(a, 0.0)
 
 
+def feasibility_bounds(f_min: FloatArray, f_max: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``f_min``, ``f_max`` widened by the round-off tolerance :func:`allocate_prioritised`
+    accepts a force as within its limits with [N]."""
+    tol = 1e-9 * (1.0 + np.maximum(np.abs(f_min), np.abs(f_max)))  # round-off [N]
+    return f_min - tol, f_max + tol
+
+
 def allocate_prioritised(
     pinv: FloatArray,
     tau: FloatArray,
     f_min: FloatArray,
     f_max: FloatArray,
     order: NDArray[np.intp],
+    bounds: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Thruster forces for ``tau``, axes added in ``order`` and scaled down to fit.
 
@@ -72,6 +80,7 @@ def allocate_prioritised(
     tau : (6,) requested body wrench [N, N m]
     f_min, f_max : (n,) thruster force limits [N]
     order : axis indices in priority order
+    bounds : ``feasibility_bounds(f_min, f_max)`` if the caller keeps it (computed otherwise)
 
     Returns
     -------
@@ -80,10 +89,10 @@ def allocate_prioritised(
     """
     f = pinv @ tau
     scale = np.ones(6)
-    tol = 1e-9 * (1.0 + np.maximum(np.abs(f_min), np.abs(f_max)))  # round-off [N]
-    if np.all(f >= f_min - tol) and np.all(f <= f_max + tol):
+    lo, hi = feasibility_bounds(f_min, f_max) if bounds is None else bounds
+    if (f >= lo).all() and (f <= hi).all():
         # feasible as asked: no axis is scaled (the partial sums below may not be)
-        return np.clip(f, f_min, f_max), scale
+        return np.minimum(np.maximum(f, f_min), f_max), scale  # clip
     f = np.zeros(pinv.shape[0])
     for i in order:
         g = pinv[:, i] * tau[i]
@@ -172,6 +181,7 @@ class Allocator:
         self.order = np.array(prio + rest, dtype=np.intp)
         self.force_min_n = -self.thruster_model.max_reverse_n.copy()
         self.force_max_n = self.thruster_model.max_forward_n.copy()
+        self._bounds = feasibility_bounds(self.force_min_n, self.force_max_n)
         self.last: AllocationResult | None = None
         self.rejected_inputs = 0
 
@@ -182,16 +192,16 @@ class Allocator:
     def solve(self, wrench: BodyWrench | FloatArray) -> AllocationResult:
         """Allocate a wrench (BodyWrench or (6,) array [X Y Z K M N])."""
         tau = wrench.as_array() if isinstance(wrench, BodyWrench) else np.asarray(wrench, float)
-        if tau.shape != (6,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (6,) or not np.isfinite(tau).all():
             self.rejected_inputs += 1
             raise ValueError(f"wrench must be finite with shape (6,), is {tau.tolist()}")
         f, scale = allocate_prioritised(
-            self.pinv, tau, self.force_min_n, self.force_max_n, self.order
+            self.pinv, tau, self.force_min_n, self.force_max_n, self.order, self._bounds
         )
         res = AllocationResult(
             requested=tau,
             forces_n=f,
-            setpoints=self.thruster_model.setpoint(f),
+            setpoints=self.thruster_model.setpoint_of_forces(f),
             achieved=self.tam @ f,
             axis_scale=scale,
         )

@@ -13,6 +13,11 @@ so K and M of the produced wrench are zero. Requests:
   through the cascade (the final push of §6); with ``hold_position_ne_m`` (docked) the contact
   hold (:mod:`.contact_hold`) sets sway force and yaw moment instead, depth stays in the cascade.
 
+Cost: one step is built from Python floats and a handful of (4,) arrays: the rotations of
+eq. (17) are written out (no 3 x 3 matrices), each PID gets arrays it need not re-check
+(:meth:`Pid.compute_checked`, the state having been checked once), axis masks are constants,
+and a loop whose axes are all active skips the per-axis reset.
+
 Limits: desired velocities are bounded by ``vehicle.velocity_limits`` (or LOS's max_surge when
 ``control.limits.precedence == "guidance"``) and by the speed the max wrench can hold against
 the configured damping; the wrench is bounded by the max wrench per axis the allocation can
@@ -30,7 +35,7 @@ from numpy.typing import NDArray
 
 from ..config.control import AxisGains, PidLoopConfig
 from ..config.root import Config
-from ..geometry.rotations import euler_yaw_rate, rpy_to_matrix, wrap_angle
+from ..geometry.rotations import euler_yaw_rate, wrap_angle
 from ..interfaces.controller import (
     ForceRequest,
     Request,
@@ -48,6 +53,55 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 AXIS_NAMES = ("surge", "sway", "heave", "yaw")
+
+
+def _mask(*active: bool) -> BoolArray:
+    m = np.array(active, dtype=bool)
+    m.flags.writeable = False  # shared between steps (CascadeStep.pose_active): read-only
+    return m
+
+
+_ALL = _mask(True, True, True, True)
+_NONE = _mask(False, False, False, False)
+_DEPTH_YAW = _mask(False, False, True, True)
+_DEPTH = _mask(False, False, True, False)
+_VELOCITY_HOLDS = {
+    (False, False): _NONE,
+    (True, False): _DEPTH,
+    (False, True): _mask(False, False, False, True),
+    (True, True): _DEPTH_YAW,
+}
+"""Pose axes active in velocity mode by (hold_depth_m given, hold_yaw_rad given)."""
+_REQUEST_TYPES = (WaypointRequest, VelocityRequest, ForceRequest)
+
+
+def _finite_sum(state: VehicleState, request: object) -> bool:
+    """True if the state's and the request's numbers add up to a finite value (so each is
+    finite); False when in doubt (the caller then runs the full :func:`invalid_input`)."""
+    p, t = state.pose, state.twist
+    try:
+        total = (
+            state.stamp_s
+            + p.north_m
+            + p.east_m
+            + p.down_m
+            + p.roll_rad
+            + p.pitch_rad
+            + p.yaw_rad
+            + t.u_m_s
+            + t.v_m_s
+            + t.w_m_s
+            + t.p_rad_s
+            + t.q_rad_s
+            + t.r_rad_s
+        )
+        for v in vars(request).values():
+            if v is None:
+                continue
+            total += sum(v) if isinstance(v, tuple) else v
+        return math.isfinite(total)
+    except (TypeError, ValueError):
+        return False
 
 
 def rotation_2d(yaw_rad: float) -> FloatArray:
@@ -201,6 +255,8 @@ class PidCascadeController:
 
     # ------------------------------------------------------------------ helpers
     def _check(self, state: VehicleState, request: Request) -> None:
+        if type(request) in _REQUEST_TYPES and _finite_sum(state, request):
+            return  # the common case, without building arrays
         err = invalid_input(state, request)
         if err is not None:
             self.rejected_inputs += 1
@@ -211,28 +267,35 @@ class PidCascadeController:
     ) -> tuple[FloatArray, FloatArray]:
         """Desired velocity (4,) of the pose PID and the pose error (eq. 16-17)."""
         p, t = state.pose, state.twist
-        R2t = rotation_2d(p.yaw_rad).T
-        R = rpy_to_matrix(p.roll_rad, p.pitch_rad, p.yaw_rad)
-        ned_vel = R @ np.array([t.u_m_s, t.v_m_s, t.w_m_s])
-        # eq. (17): errors in the yaw frame, as setpoint R^T p' minus feedback R^T p
-        sp_xy = R2t @ np.array([target.north_m, target.east_m])
-        fb_xy = R2t @ np.array([p.north_m, p.east_m])
-        setpoint = np.array([sp_xy[0], sp_xy[1], target.down_m, target.yaw_rad])
-        feedback = np.array([fb_xy[0], fb_xy[1], p.down_m, p.yaw_rad])
+        cy, sy = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+        cr, sr = math.cos(p.roll_rad), math.sin(p.roll_rad)
+        cp, sp = math.cos(p.pitch_rad), math.sin(p.pitch_rad)
+        u, v, w = t.u_m_s, t.v_m_s, t.w_m_s
+        # NED velocity R(rpy) [u v w]' with R = Rz Ry Rx (rows of rpy_to_matrix)
+        vn = cy * cp * u + (cy * sp * sr - sy * cr) * v + (cy * sp * cr + sy * sr) * w
+        ve = sy * cp * u + (sy * sp * sr + cy * cr) * v + (sy * sp * cr - cy * sr) * w
+        vd = -sp * u + cp * sr * v + cp * cr * w
+        # eq. (17): errors in the yaw frame, as setpoint R(psi)' p' minus feedback R(psi)' p
+        tn, te = target.north_m, target.east_m
+        pn, pe = p.north_m, p.east_m
+        setpoint = np.array([cy * tn + sy * te, cy * te - sy * tn, target.down_m, target.yaw_rad])
+        feedback = np.array([cy * pn + sy * pe, cy * pe - sy * pn, p.down_m, p.yaw_rad])
         # derivative on the measurement: its rate in the yaw frame
-        rate_xy = R2t @ ned_vel[:2]
         rate = np.array(
             [
-                rate_xy[0],
-                rate_xy[1],
-                ned_vel[2],
+                cy * vn + sy * ve,
+                cy * ve - sy * vn,
+                vd,
                 euler_yaw_rate(p.roll_rad, p.pitch_rad, t.q_rad_s, t.r_rad_s),
             ]
         )
-        nu_d = self.pose_pid.compute(state.stamp_s, setpoint, feedback, feedback_rate=rate)
-        self.pose_pid.reset(~active)
-        err = self.pose_pid.terms.error if self.pose_pid.terms is not None else np.zeros(4)
-        return np.where(active, nu_d, 0.0), np.where(active, err, 0.0)
+        pid = self.pose_pid
+        nu_d = pid.compute_checked(state.stamp_s, setpoint, feedback, feedback_rate=rate)
+        assert pid.terms is not None
+        if active is _ALL:
+            return nu_d.copy(), pid.terms.error.copy()
+        pid.reset(~active)
+        return np.where(active, nu_d, 0.0), np.where(active, pid.terms.error, 0.0)
 
     # ------------------------------------------------------------------ contract
     def step(self, state: VehicleState, request: Request) -> BodyWrench:
@@ -246,66 +309,76 @@ class PidCascadeController:
         self._check(state, request)
         p, t = state.pose, state.twist
         lim = self.velocity_limit
-        vel_active = np.ones(4, dtype=bool)
-        open_loop = np.zeros(4)
+        vel_active = _ALL
+        open_loop: FloatArray | None = None
+        nu_req: FloatArray | None = None
 
         if not isinstance(request, ForceRequest):
             self.contact_hold.reset()
         if isinstance(request, WaypointRequest):
             mode = "waypoint"
-            pose_active = np.ones(4, dtype=bool)
+            pose_active = _ALL
             target = request
-            nu_req = np.zeros(4)
         elif isinstance(request, VelocityRequest):
             mode = "velocity"
-            pose_active = np.array(
-                [False, False, request.hold_depth_m is not None, request.hold_yaw_rad is not None]
-            )
+            pose_active = _VELOCITY_HOLDS[
+                (request.hold_depth_m is not None, request.hold_yaw_rad is not None)
+            ]
             target = WaypointRequest(
                 p.north_m,
                 p.east_m,
                 p.down_m if request.hold_depth_m is None else request.hold_depth_m,
                 p.yaw_rad if request.hold_yaw_rad is None else request.hold_yaw_rad,
             )
-            nu_req = np.clip(
-                [request.u_m_s, request.v_m_s, request.w_m_s, request.r_rad_s], -lim, lim
-            )
+            req = np.array([request.u_m_s, request.v_m_s, request.w_m_s, request.r_rad_s])
+            nu_req = np.minimum(np.maximum(req, -lim), lim)
         else:
             mode = "force"
             target = WaypointRequest(
                 p.north_m, p.east_m, request.hold_depth_m, request.hold_yaw_rad
             )
-            nu_req = np.zeros(4)
             y_hold, n_hold = self.contact_hold.wrench(state, request)
             if ContactHold.applies(request):
                 # docked: sway and yaw from the contact hold, depth through the cascade
                 mode = "contact"
-                pose_active = np.array([False, False, True, False])
+                pose_active = _DEPTH
             else:
-                pose_active = np.array([False, False, True, True])
-            vel_active = pose_active.copy()
+                pose_active = _DEPTH_YAW
+            vel_active = pose_active
             open_loop = np.array([request.x_n, request.y_n + y_hold, 0.0, n_hold])
 
         nu_pose, e_pose = self._pose_loop(state, target, pose_active)
-        nu_d = np.where(pose_active, nu_pose, nu_req)
-        nu_d = np.where(vel_active, nu_d, 0.0)
+        if pose_active is _ALL:
+            nu_d = nu_pose
+        else:
+            nu_d = np.where(pose_active, nu_pose, 0.0 if nu_req is None else nu_req)
+            if vel_active is not _ALL:
+                nu_d = np.where(vel_active, nu_d, 0.0)
 
-        R = rpy_to_matrix(p.roll_rad, p.pitch_rad, p.yaw_rad)
-        ff = np.where(vel_active, self.feedforward(nu_d, R), 0.0)
+        # Model(nu') (eq. 18) with the net-buoyancy term from the attitude
+        ff = self.feedforward.evaluate(nu_d, p.roll_rad, p.pitch_rad)
+        if vel_active is not _ALL:
+            ff = np.where(vel_active, ff, 0.0)
         nu = np.array([t.u_m_s, t.v_m_s, t.w_m_s, t.r_rad_s])
         # eq. (18): tau' = PID(nu, nu') + Model(nu'), bounded by the max wrench
-        tau4 = self.velocity_pid.compute(state.stamp_s, nu_d, nu, feedforward=ff)
-        self.velocity_pid.reset(~vel_active)
-        tau4 = np.where(vel_active, tau4, np.clip(open_loop, self.wrench_min, self.wrench_max))
-        tau = np.zeros(6)
-        tau[AXES_6DOF] = tau4
+        vpid = self.velocity_pid
+        tau4 = vpid.compute_checked(state.stamp_s, nu_d, nu, feedforward=ff)
+        if vel_active is _ALL:
+            vel_err = nu_d - nu
+        else:
+            vpid.reset(~vel_active)
+            assert open_loop is not None
+            held = np.minimum(np.maximum(open_loop, self.wrench_min), self.wrench_max)
+            tau4 = np.where(vel_active, tau4, held)
+            vel_err = np.where(vel_active, nu_d - nu, 0.0)
+        x_n, y_n, z_n, n_nm = tau4.tolist()
         self.last = CascadeStep(
             mode=mode,
             pose_active=pose_active,
             pose_error=e_pose,
             desired_velocity=nu_d,
-            velocity_error=np.where(vel_active, nu_d - nu, 0.0),
+            velocity_error=vel_err,
             feedforward=ff,
-            wrench=tau,
+            wrench=np.array([x_n, y_n, z_n, 0.0, 0.0, n_nm]),
         )
-        return BodyWrench.from_array(tau)
+        return BodyWrench(x_n, y_n, z_n, 0.0, 0.0, n_nm)

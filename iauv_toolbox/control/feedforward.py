@@ -13,6 +13,8 @@ not look at the measured velocity (open loop, §5).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -82,6 +84,31 @@ class FeedForward:
         self.enabled = config.enabled
         self.coefficients = feedforward_coefficients(vehicle, config)
         self.net_buoyancy_n = vehicle.net_buoyancy_n if config.compensate_net_buoyancy else 0.0
+        self._abc = [tuple(row) for row in self.coefficients.tolist()]  # per axis (A, B, C)
+
+    def evaluate(
+        self, desired_velocity: FloatArray, roll_rad: float = 0.0, pitch_rad: float = 0.0
+    ) -> FloatArray:
+        """:meth:`__call__` for a checked finite (4,) velocity, with the attitude given as roll
+        and pitch [rad] (the net-buoyancy term depends on nothing else). Per axis in Python
+        floats, the same arithmetic as :func:`polynomial_feedforward`."""
+        if not self.enabled:
+            return np.zeros(4)
+        tau = []
+        for v, (a, b, c) in zip(desired_velocity.tolist(), self._abc, strict=True):
+            s = abs(v)
+            mag = a + b * s + c * s * s if s > 0.0 else 0.0  # eq. (18): Model(nu')
+            tau.append(mag if v > 0.0 else -mag if v < 0.0 else 0.0 * mag)
+        B = self.net_buoyancy_n
+        if B != 0.0:
+            # net_buoyancy_compensation: R^T [0, 0, B] = B * (third row of R(roll, pitch, yaw))
+            sp, cp = math.sin(pitch_rad), math.cos(pitch_rad)
+            sr, cr = math.sin(roll_rad), math.cos(roll_rad)
+            tau[0] += -sp * B
+            tau[1] += cp * sr * B
+            tau[2] += cp * cr * B
+            tau[3] += 0.0
+        return np.array(tau)
 
     def __call__(
         self, desired_velocity: ArrayLike, rotation_body_to_ned: FloatArray | None = None

@@ -17,19 +17,31 @@ The last line is the integral of eq. 16 with back-calculation anti-windup (track
 ``tt``, by default ``ti``). The integral term ``I`` is kept in output units. A time step longer
 than ``max_dt_s`` or going backwards resets the integral and the derivative memory (a stalled
 loop must not act on stale state).
+
+Cost: the gains that do not change between calls (``kp / ti``, ``1 / tt``, ``-kp td``, the
+bounds) are derived once per :class:`PidParameters` (:attr:`PidParameters.derived`), and angle
+wrapping touches only the angular axes, so one evaluation is a few dozen array operations.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..geometry.rotations import wrap_angle
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+_TWO_PI = 2.0 * math.pi
+
+
+def _wrap_axes(a: FloatArray, axes: tuple[int, ...]) -> None:
+    """Wrap ``a[axes]`` to [-pi, pi) in place (the arithmetic of ``wrap_angle``, per element)."""
+    for k in axes:
+        a[k] = (float(a[k]) + math.pi) % _TWO_PI - math.pi
 
 
 def _vec(values: ArrayLike, n: int, name: str) -> FloatArray:
@@ -76,6 +88,21 @@ class PidParameters:
         """Number of axes."""
         return int(self.kp.shape[0])
 
+    @cached_property
+    def derived(self) -> _Derived:
+        """Per-axis constants of :func:`pid_update` (computed once; the parameters are frozen)."""
+        has_i = self.ti_s > 0.0
+        tt = np.where(self.tracking_time_s > 0.0, self.tracking_time_s, self.ti_s)
+        return _Derived(
+            neg_kd=-self.kp * self.td_s,
+            has_i=has_i,
+            ki=np.where(has_i, self.kp / np.where(has_i, self.ti_s, 1.0), 0.0),
+            kt=np.where(has_i, 1.0 / np.where(tt > 0.0, tt, 1.0), 0.0),
+            neg_integral_limit=-self.integral_limit,
+            wrap_axes=tuple(int(k) for k in np.flatnonzero(self.wrap)),
+            ones=np.ones(self.n, dtype=bool),
+        )
+
     @staticmethod
     def create(
         kp: ArrayLike,
@@ -117,6 +144,23 @@ class PidParameters:
         if p.derivative_filter_s < 0 or not p.max_dt_s > 0:
             raise ValueError("derivative_filter_s must be >= 0 and max_dt_s > 0")
         return p
+
+
+@dataclass(frozen=True)
+class _Derived:
+    """Constants derived from :class:`PidParameters` (see :attr:`PidParameters.derived`)."""
+
+    neg_kd: FloatArray
+    """-kp * td (derivative gain on the measured rate)."""
+    has_i: BoolArray
+    ki: FloatArray
+    """kp / ti where the integral is on, else 0."""
+    kt: FloatArray
+    """1 / tt (back-calculation) where the integral is on, else 0."""
+    neg_integral_limit: FloatArray
+    wrap_axes: tuple[int, ...]
+    ones: BoolArray
+    """Read-only use: copied into ``PidState.has_last``."""
 
 
 def _bounds(values: ArrayLike, n: int, name: str) -> FloatArray:
@@ -198,6 +242,7 @@ def pid_update(
         Added before saturation, so anti-windup accounts for it [output unit].
     """
     n = params.n
+    c = params.derived
     ff = np.zeros(n) if feedforward is None else feedforward
     reset = state.last_time_s is None
     dt = 0.0 if state.last_time_s is None else time_s - state.last_time_s
@@ -205,13 +250,13 @@ def pid_update(
         state, dt, reset = PidState.zero(n), 0.0, True
 
     err = setpoint - feedback
-    err = np.where(params.wrap, wrap_angle(err), err)
+    _wrap_axes(err, c.wrap_axes)  # e wrapped to [-pi, pi) on angular axes
 
     if feedback_rate is not None:
         rate = feedback_rate
     elif dt > 0.0:
         diff = feedback - state.last_feedback
-        diff = np.where(params.wrap, wrap_angle(diff), diff)
+        _wrap_axes(diff, c.wrap_axes)
         raw = np.where(state.has_last, diff / dt, 0.0)
         alpha = dt / (params.derivative_filter_s + dt)
         rate = np.where(state.has_last, state.rate + alpha * (raw - state.rate), 0.0)
@@ -219,20 +264,16 @@ def pid_update(
         rate = state.rate
 
     p = params.kp * err
-    d = -params.kp * params.td_s * rate
+    d = c.neg_kd * rate  # derivative on the measurement: -kp td d(feedback)/dt
     i = state.integral
     v = p + i + d + ff
-    u = np.clip(v, params.out_min, params.out_max)
+    u = np.minimum(np.maximum(v, params.out_min), params.out_max)  # clip (np.clip is slower)
 
-    has_i = params.ti_s > 0.0
     if dt > 0.0:
-        ki = np.where(has_i, params.kp / np.where(has_i, params.ti_s, 1.0), 0.0)
-        tt = np.where(params.tracking_time_s > 0.0, params.tracking_time_s, params.ti_s)
-        kt = np.where(has_i, 1.0 / np.where(tt > 0.0, tt, 1.0), 0.0)
         # integral of eq. (16) with back-calculation: dI/dt = kp/ti e + (u - v)/tt
-        i_new = i + dt * (ki * err + kt * (u - v))
-        i_new = np.clip(i_new, -params.integral_limit, params.integral_limit)
-        i_new = np.where(has_i, i_new, 0.0)
+        i_new = i + dt * (c.ki * err + c.kt * (u - v))
+        i_new = np.minimum(np.maximum(i_new, c.neg_integral_limit), params.integral_limit)
+        i_new = np.where(c.has_i, i_new, 0.0)
     else:
         i_new = i
 
@@ -240,7 +281,7 @@ def pid_update(
         integral=i_new,
         last_feedback=feedback.copy(),
         rate=rate.copy(),
-        has_last=np.ones(n, dtype=bool),
+        has_last=c.ones.copy(),
         last_time_s=float(time_s),
     )
     terms = PidTerms(
@@ -277,6 +318,7 @@ class Pid:
     def __init__(self, params: PidParameters) -> None:
         self.params = params
         self.state = PidState.zero(params.n)
+        self._reset_state = self.state  # the state of the last full reset (nothing since)
         self.terms: PidTerms | None = None
         self.dt_resets = 0
 
@@ -288,7 +330,8 @@ class Pid:
     def reset(self, axes: ArrayLike | None = None) -> None:
         """Forget integral and derivative memory, of all axes or of the boolean mask ``axes``."""
         if axes is None:
-            self.state = PidState.zero(self.n)
+            if self.state is not self._reset_state:  # (a reset of a reset PID changes nothing)
+                self.state = self._reset_state = PidState.zero(self.n)
             return
         m = np.asarray(axes, dtype=bool)
         if m.shape != (self.n,):
@@ -351,8 +394,23 @@ class Pid:
         fb = _vec(feedback, n, "feedback")
         fr = None if feedback_rate is None else _vec(feedback_rate, n, "feedback_rate")
         ff = None if feedforward is None else _vec(feedforward, n, "feedforward")
+        return self.compute_checked(time_s, sp, fb, fr, ff)
+
+    def compute_checked(
+        self,
+        time_s: float,
+        setpoint: FloatArray,
+        feedback: FloatArray,
+        feedback_rate: FloatArray | None = None,
+        feedforward: FloatArray | None = None,
+    ) -> FloatArray:
+        """:meth:`compute` for inputs the caller has already checked: finite (n,) float64
+        arrays it does not modify afterwards (a controller that builds them from a validated
+        state). No conversion or check is repeated."""
         had_time = self.state.last_time_s is not None
-        u, self.state, self.terms = pid_update(self.params, self.state, time_s, sp, fb, fr, ff)
+        u, self.state, self.terms = pid_update(
+            self.params, self.state, time_s, setpoint, feedback, feedback_rate, feedforward
+        )
         if had_time and self.terms.reset:
             self.dt_resets += 1
         return u

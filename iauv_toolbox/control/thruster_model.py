@@ -49,9 +49,12 @@ class ThrusterModel:
 
     def setpoint(self, forces_n: ArrayLike) -> FloatArray:
         """Setpoints in [-1, 1] that produce ``forces_n`` (saturating at the limits)."""
-        f = self._check(forces_n, "forces_n")
+        return self.setpoint_of_forces(self._check(forces_n, "forces_n"))
+
+    def setpoint_of_forces(self, f: FloatArray) -> FloatArray:
+        """:meth:`setpoint` for a checked finite (n,) float64 array (the allocator's forces)."""
         frac = np.where(f >= 0.0, f / self.max_forward_n, -f / self.max_reverse_n)
-        frac = np.clip(frac, 0.0, 1.0)
+        frac = np.minimum(np.maximum(frac, 0.0), 1.0)  # clip to [0, 1]
         mag = np.where(
             frac > 0.0, self.deadband + (1.0 - self.deadband) * frac ** (1.0 / self.exponent), 0.0
         )
