@@ -16,7 +16,14 @@ expressions), cost (pose / velocity weights, effort, effort rate as its ``rterm`
 factor), bounds (thruster forces, body velocities) and the pitch-moment equality, with its
 default set-up (orthogonal collocation, IPOPT), as a user of do-mpc would write it.
 
-Usage: ``python benchmarks/mpc_solve.py [--steps 200] [--horizons 10 20 40]``
+``median_ms`` / ``p99_ms`` are the default configuration (CasADi's virtual machine evaluates
+the NLP's functions); ``compiled_*`` the same problem at the do-mpc horizon with
+``control.mpc.compiled`` (the functions as compiled C, cached under ``~/.cache/iauv_toolbox``;
+``compiled_build_s`` includes the compile when the cache is cold). ``cpu_*``: CPU time of the
+solver call (it does not grow with other processes' load as the wall-clock time does).
+``fallback_count``: steps where the PID fallback's wrench was used.
+
+Usage: ``python benchmarks/mpc_solve.py [--steps 200] [--horizons 10 20 40] [--no-compiled]``
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from iauv_toolbox.config import load_config  # noqa: E402
 from iauv_toolbox.control.allocation import Allocator  # noqa: E402
 from iauv_toolbox.control.cascade import PidCascadeController  # noqa: E402
 from iauv_toolbox.control.mpc import MpcController  # noqa: E402
-from iauv_toolbox.control.mpc_model import N_STATE, state_derivative_cs, step_np  # noqa: E402
+from iauv_toolbox.control.mpc.model import N_STATE, state_derivative_cs, step_np  # noqa: E402
 from iauv_toolbox.interfaces.controller import WaypointRequest  # noqa: E402
 from iauv_toolbox.types import BodyTwist, NedPose, VehicleState  # noqa: E402
 
@@ -58,13 +65,16 @@ def _percentiles(t_s: list[float]) -> tuple[float, float]:
     return float(np.median(a)), float(np.percentile(a, 99))
 
 
-def run_mpc(horizon: int, steps: int) -> dict[str, Any]:
-    cfg = load_config(overrides={"control": {"backend": "mpc", "mpc": {"horizon_steps": horizon}}})
+def run_mpc(horizon: int, steps: int, compiled: bool = False) -> dict[str, Any]:
+    mpc = {"horizon_steps": horizon, "compiled": compiled}
+    cfg = load_config(overrides={"control": {"backend": "mpc", "mpc": mpc}})
     alloc = Allocator(cfg.vehicle, cfg.control.allocation)
+    t_build = time.perf_counter()
     ctrl = MpcController(cfg, allocator=alloc)
+    build_s = time.perf_counter() - t_build
     dt = 1.0 / cfg.control.rate_hz
     x = START.copy()
-    solve, step = [], []
+    solve, step, cpu = [], [], []
     for k in range(steps):
         st = _vehicle_state(k * dt, x)
         t0 = time.perf_counter()
@@ -72,16 +82,22 @@ def run_mpc(horizon: int, steps: int) -> dict[str, Any]:
         step.append(time.perf_counter() - t0)
         if ctrl.last is not None and ctrl.last.solution is not None:
             solve.append(ctrl.last.solution.solve_time_s)
+            cpu.append(ctrl.last.solution.cpu_time_s)
         f = alloc.solve(w).forces_n
         x = step_np(x, f, PUSH, ctrl.params, dt, 4)
     med, p99 = _percentiles(solve[1:])  # the first (cold) solve is reported separately
+    cpu_med, cpu_p99 = _percentiles(cpu[1:])
     return {
         "median_ms": med,
         "p99_ms": p99,
+        "cpu_median_ms": cpu_med,
+        "cpu_p99_ms": cpu_p99,
         "cold_ms": solve[0] * 1e3,
         "step_median_ms": _percentiles(step)[0],
+        "fallback_count": ctrl.fallback_count,
         "fallback_fraction": ctrl.fallback_fraction,
         "final_error_m": float(np.linalg.norm(x[:3] - [TARGET.north_m, TARGET.east_m, 2.5])),
+        "build_s": build_s,
     }
 
 
@@ -89,7 +105,7 @@ def run_pid(steps: int) -> float:
     cfg = load_config()
     alloc = Allocator(cfg.vehicle, cfg.control.allocation)
     pid = PidCascadeController(cfg, allocator=alloc)
-    from iauv_toolbox.control.mpc_model import model_params
+    from iauv_toolbox.control.mpc.model import model_params
 
     p = model_params(cfg.vehicle)
     dt = 1.0 / cfg.control.rate_hz
@@ -172,6 +188,11 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=200, help="control steps per run")
     ap.add_argument("--horizons", type=int, nargs="+", default=[10, 20, 40])
     ap.add_argument("--do-mpc-horizon", type=int, default=20)
+    ap.add_argument(
+        "--no-compiled",
+        action="store_true",
+        help="skip the run with control.mpc.compiled (its first build compiles C code)",
+    )
     args = ap.parse_args()
 
     runs = [run_mpc(h, args.steps) for h in args.horizons]
@@ -179,12 +200,21 @@ def main() -> None:
         "horizons": args.horizons,
         "median_ms": [r["median_ms"] for r in runs],
         "p99_ms": [r["p99_ms"] for r in runs],
+        "cpu_median_ms": [r["cpu_median_ms"] for r in runs],
+        "cpu_p99_ms": [r["cpu_p99_ms"] for r in runs],
         "cold_ms": [r["cold_ms"] for r in runs],
         "step_median_ms": [r["step_median_ms"] for r in runs],
+        "fallback_count": [r["fallback_count"] for r in runs],
         "fallback_fraction": [r["fallback_fraction"] for r in runs],
         "final_error_m": [r["final_error_m"] for r in runs],
         "solver": load_config().control.mpc.solver,
     }
+    if not args.no_compiled:
+        c = run_mpc(args.do_mpc_horizon, args.steps, compiled=True)
+        out["compiled_horizon"] = args.do_mpc_horizon
+        keys = ("median_ms", "p99_ms", "cpu_median_ms", "cpu_p99_ms", "step_median_ms")
+        for key in (*keys, "fallback_count", "build_s"):
+            out[f"compiled_{key}"] = c[key]
     try:
         d = run_do_mpc(args.do_mpc_horizon, args.steps)
         out["do_mpc_horizon"] = args.do_mpc_horizon
@@ -194,6 +224,8 @@ def main() -> None:
         if args.do_mpc_horizon in args.horizons:
             ours = out["median_ms"][args.horizons.index(args.do_mpc_horizon)]
             out["speedup_vs_do_mpc"] = d["median_ms"] / ours
+        if "compiled_median_ms" in out:
+            out["compiled_speedup_vs_do_mpc"] = d["median_ms"] / out["compiled_median_ms"]
     except ImportError as err:
         out["do_mpc_median_ms"] = None
         out["do_mpc_error"] = f"do-mpc not installed ({err}); pip install 'iauv_toolbox[bench]'"

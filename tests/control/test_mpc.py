@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
@@ -207,3 +209,25 @@ def test_request_kind_change_starts_cold_and_the_same_kind_warm() -> None:
     for k in range(3, 6):
         ctrl.step(_state(0.05 * k), push)
         assert not ctrl.last.used_fallback, ctrl.last.reason
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs a C compiler")
+def test_compiled_functions_give_bit_identical_wrenches_and_reuse_the_cache(tmp_path) -> None:
+    """control.mpc.compiled: the NLP's functions as compiled C give exactly the wrenches and
+    iteration counts of CasADi's virtual machine (horizon 3 keeps the compile short), and a
+    second controller of the same problem loads the cached library instead of compiling."""
+    small = {"horizon_steps": 3, "compile_cache_dir": str(tmp_path)}
+    vm, _ = _controller(small)
+    cc, _ = _controller({**small, "compiled": True})
+    assert cc.problem.library is not None and cc.problem.library.parent == tmp_path
+    req = WaypointRequest(9.0, 5.0, 3.0, 0.5)
+    for k in range(5):
+        st = _state(0.05 * k, yaw=0.01 * k, u=0.02 * k)
+        assert vm.step(st, req) == cc.step(st, req)
+        assert vm.last.solution.iterations == cc.last.solution.iterations
+    built = cc.problem.library.stat().st_mtime_ns
+    again, _ = _controller({**small, "compiled": True})
+    assert again.problem.library == cc.problem.library
+    assert again.problem.library.stat().st_mtime_ns == built
+    assert list(tmp_path.glob("*.so")) == [cc.problem.library]

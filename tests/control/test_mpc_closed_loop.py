@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from conftest import ClosedLoop
+from closed_loop_harness import ClosedLoop
 
 from iauv_toolbox.interfaces.controller import WaypointRequest
 from iauv_toolbox.types import BodyWrench, NedPose

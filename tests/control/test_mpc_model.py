@@ -8,7 +8,7 @@ import numpy as np
 from iauv_toolbox.config import load_config
 from iauv_toolbox.control.allocation import thruster_allocation_matrix as allocator_tam
 from iauv_toolbox.control.mpc import disturbance_update, lagged_mean_force
-from iauv_toolbox.control.mpc_model import (
+from iauv_toolbox.control.mpc.model import (
     discrete_dynamics,
     model_params,
     state_derivative_cs,
@@ -110,7 +110,7 @@ def test_disturbance_observer_converges_to_a_constant_push_within_1_percent() ->
 
 def test_variable_step_casadi_twin_matches_numpy_step_to_1e_9() -> None:
     """The observer's compiled integrator equals step_np for steps of 0.01-0.2 s (1e-9)."""
-    from iauv_toolbox.control.mpc_model import discrete_dynamics_dt
+    from iauv_toolbox.control.mpc.model import discrete_dynamics_dt
 
     p, _ = _params()
     F = discrete_dynamics_dt(p, 2)

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config.vehicle import VehicleConfig
+from ...config.vehicle import VehicleConfig
 
 FloatArray = NDArray[np.float64]
 
