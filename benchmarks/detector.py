@@ -7,7 +7,8 @@ Prints one JSON object:
   timed ``--repeat`` times with the best kept; ``cpu_ms_*`` the same as single-threaded
   process CPU time (robust to other load on the machine); ``ms_640x480_tracking`` the median
   over an approach from 4 m to 0.7 m at 10 Hz where each frame has the previous detection as
-  its prior (how the mission runs it);
+  its prior (how the mission runs it), ``cpu_ms_640x480_tracking`` the same as single-threaded
+  process CPU time (per frame the best of ``--repeat`` approaches, then the median);
 * ``pos_err_m_at_2m``, ``yaw_err_deg_at_2m``: mean position error [m] and mean absolute yaw
   error [deg] of the panel pose in the body frame at 2 m, relative yaw -30..30 deg
   (``*_max`` the worst of them);
@@ -170,17 +171,26 @@ def main() -> None:
     # the mission's way: an approach at 10 Hz, each frame with the previous detection as prior
     approach = _render(cfg, _poses(cfg, [float(d) for d in np.arange(4.0, 0.69, -0.1)], [10.0]))
     seq = [dataclasses.replace(f[0], stamp_s=0.1 * i) for i, f in enumerate(approach)]
-    det.reset_tracking()
-    ms_track = []
-    n_track = 0
-    for f in seq:
-        t0 = time.perf_counter()
-        n_track += det.detect(f) is not None
-        ms_track.append(1000.0 * (time.perf_counter() - t0))
+
+    def run_approach(clock: Any) -> tuple[list[float], int]:
+        det.reset_tracking()
+        ms, n = [], 0
+        for f in seq:
+            t0 = clock()
+            n += det.detect(f) is not None
+            ms.append(1000.0 * (clock() - t0))
+        det.reset_tracking()
+        return ms, n
+
+    ms_track, n_track = run_approach(time.perf_counter)
     out["ms_640x480_tracking"] = float(np.median(ms_track))
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    runs = [run_approach(time.process_time)[0] for _ in range(args.repeat)]
+    cv2.setNumThreads(threads)
+    out["cpu_ms_640x480_tracking"] = float(np.median(np.min(np.array(runs), axis=0)))
     out["detected_tracking"] = int(n_track)
     out["frames_tracking"] = len(seq)
-    det.reset_tracking()
 
     def accuracy(prefix: str, estimate: Any, c: Config) -> None:
         frames = _render(c, acc_poses)

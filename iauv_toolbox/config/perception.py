@@ -22,7 +22,9 @@ class OrbConfig(StrictModel):
     image_features: int = Field(1000, ge=50, le=20000)
     """Maximum number of keypoints extracted from a camera image [-]."""
     template_features_per_scale: int = Field(150, ge=20, le=5000)
-    """Maximum number of keypoints extracted from each template scale [-]."""
+    """Maximum number of keypoints extracted from each template scale [-]. 120 saved about
+    0.5 ms per frame but lost the one long-range detection that maps the panel in turbid
+    water (hard profile, seed 1: no detection in 42 s, where 150 detects at 38 s)."""
     scale_factor: float = Field(1.2, gt=1.0, le=2.0)
     """Ratio between ORB pyramid levels [-]."""
     image_levels: int = Field(3, ge=1, le=16)
@@ -33,7 +35,9 @@ class OrbConfig(StrictModel):
     """ORB descriptor patch size (also the border left out) [px]; small patches keep keypoints
     on a target only ~60 px wide (4 m away)."""
     fast_threshold: int = Field(7, ge=1, le=100)
-    """FAST corner threshold [grey levels]."""
+    """FAST corner threshold [grey levels]. Low, for the faint corners of a target seen
+    through turbid water at range (12 was faster but, with 120 template features, missed the
+    hard profile's long-range detections)."""
     score: Literal["harris", "fast"] = "harris"
     """Keypoint ranking: Harris response (stabler) or FAST score (cheaper) [-]."""
 
@@ -105,6 +109,9 @@ class ZoomConfig(StrictModel):
     """Margin added around the projected target, as a fraction of its size [-]."""
     features: int = Field(500, ge=50)
     """ORB keypoints extracted from the enlarged region [-]."""
+    max_zoomed_px: int = Field(560, ge=32)
+    """The enlargement is reduced so that the enlarged region is at most this large (a large
+    region is searched again at about its own resolution, with all the keypoints on it) [px]."""
 
 
 class TrackingConfig(StrictModel):
@@ -122,6 +129,9 @@ class TrackingConfig(StrictModel):
     each side [-]."""
     scale_window: float = Field(2.0, gt=1.0, le=8.0)
     """Template scales between last width / window and last width x window are matched [-]."""
+    features: int = Field(500, ge=50, le=20000)
+    """Maximum number of ORB keypoints extracted from the tracked region [-]: the region is
+    mostly target, so half the full image's keypoints suffice (and cost half the matching)."""
 
 
 class RefinementConfig(StrictModel):
@@ -145,8 +155,39 @@ class RefinementConfig(StrictModel):
     max_corner_shift_px: float = Field(8.0, gt=0.0)
     """Reject when ECC moves any visible target corner farther than this from the feature
     solution (it converged elsewhere) [px]."""
+    max_verified_shift_px: float = Field(40.0, gt=0.0)
+    """... unless it moved them at most this far and its homography explains at least
+    ``min_verified_support`` times as many feature matches (within the RANSAC threshold) as
+    the feature fit had inliers: then the feature fit was the poor one (an occluded target's
+    inliers on one part of it extrapolate badly) and the ECC result is kept [px]."""
+    min_verified_support: float = Field(1.0, gt=0.0)
+    """See ``max_verified_shift_px`` [-]."""
     min_visible_fraction: float = Field(0.25, gt=0.0, le=1.0)
     """Fraction of the target that must be inside the image for ECC to run [-]."""
+    gain_normalisation_px: float = Field(0.0, ge=0.0)
+    """When positive, the template and the image are divided by their Gaussian-smoothed
+    selves (this sigma) before ECC, so that uneven lighting (a spotlight gradient, vignetting,
+    backscatter) does not pull the alignment; 0: off [px of the resampled template]. Measured
+    with 20: on the synthetic scenes it halved the position error under uneven lighting and
+    blur, on rendered frames it lowered the position error at 2-4 m by 20-45 % but raised the
+    orientation error (to 1.4 deg on one 2 m view, from under 0.2): off by default."""
+    occluded_min_correlation: float = Field(0.4, ge=-1.0, le=1.0)
+    """A plain ECC correlation between this and ``min_correlation`` (an occluder hides part of
+    the target) is not rejected outright: the occlusion-masked ECC below must then reach
+    ``min_correlation`` on the unoccluded part [-]."""
+    robust_below_correlation: float = Field(0.8, ge=-1.0, le=1.0)
+    """When the plain ECC reaches less than this correlation, it is run again with the
+    pixels that disagree with the template masked out (an occluder in front of the target: a
+    manipulator arm, a fish), and that result is kept when it passes the same checks [-]."""
+    occlusion_residual: float = Field(1.0, gt=0.0)
+    """Pixels whose normalised grey levels (zero mean, unit standard deviation over the target)
+    differ from the template's by more than this are taken as occluded [standard deviations]."""
+    occlusion_smoothing_px: float = Field(2.0, ge=0.0)
+    """Gaussian sigma applied to both normalised images before they are compared, so that a
+    small misalignment of the feature pose is not taken for occlusion [template px]."""
+    min_unoccluded_fraction: float = Field(0.6, gt=0.0, le=1.0)
+    """The occlusion-masked ECC runs only when at least this fraction of the target is left
+    unmasked; below, the plain ECC's result stands [-]."""
 
 
 class PlausibilityConfig(StrictModel):
