@@ -12,7 +12,9 @@ the 2 m approach point looking at the panel):
 * ``render_pass_ms``: one OpenGL colour + depth pass and read-back alone.
 * ``water_model_ms``: the per-pixel attenuation / veiling-light model alone
   (:func:`sim.camera.underwater_image` from a range image); ``water_in_renderer_ms``: the
-  renderer's own path from the depth buffer (transmission straight from the buffer).
+  renderer's own path from the depth buffer (transmission straight from the buffer), on
+  strips of rows in its own buffers as a frame runs it; ``water_whole_image_ms``: the same
+  passes on whole-image arrays (the path before the strips, measured in the same run).
 * ``context_ms``: creating a renderer (OpenGL context, textures).
 * ``antialias_samples``: the offscreen multisampling in use; ``--antialias N`` overrides it
   (``--antialias 4 --plane-grid 0.01`` reproduces the settings before they were configurable).
@@ -30,6 +32,7 @@ os.environ.setdefault("LP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+import sim.camera as camera  # noqa: E402
 from iauv_toolbox.config import load_config  # noqa: E402
 from iauv_toolbox.geometry.layout import pose_in_front  # noqa: E402
 from iauv_toolbox.types import NedPose  # noqa: E402
@@ -43,6 +46,13 @@ def _time(f, n: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
     for _ in range(n):
         f()
     return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
+
+
+def _water_strips(r: CameraRenderer) -> None:
+    """The renderer's water model of its current buffers, strip by strip (as a frame)."""
+    for r0 in range(0, r.height_px, camera._STRIP_ROWS):
+        r1 = min(r.height_px, r0 + camera._STRIP_ROWS)
+        r._water_rows(r0, r1, r._img[r0:r1])
 
 
 def main() -> None:
@@ -88,8 +98,12 @@ def main() -> None:
         rgb = np.ascontiguousarray(r._rgb[::-1])
         wall, cpu = _time(lambda: underwater_image(rgb, rng, cfg.sim.optics), args.frames)
         out["water_model_ms"] = round(wall, 2)
-        wall, cpu = _time(lambda: _water(r._rgb, r._transmission_up(), r._tables), args.frames)
+        wall, cpu = _time(lambda: _water_strips(r), args.frames)
         out["water_in_renderer_ms"] = round(wall, 2)
+        out["water_in_renderer_ms_cpu"] = round(cpu, 2)
+        wall, cpu = _time(lambda: _water(r._rgb, r._transmission_up(), r._tables), args.frames)
+        out["water_whole_image_ms"] = round(wall, 2)
+        out["water_whole_image_ms_cpu"] = round(cpu, 2)
         r.close()
     print(json.dumps(out))
 

@@ -8,6 +8,10 @@ Prints ONE JSON object. Run: ``python benchmarks/sim_step.py [--seconds S]``.
   control periods (the runtime loop's pattern); ``..._cpu_time`` divides by this process's CPU
   time instead (less sensitive to other load on the machine). ``realtime_factor_near_panel``: the same at
   the 0.7 m pre-docking point with the perturbation jet on, where collision detection runs.
+* ``realtime_factor_with_camera`` (and ``..._cpu_time``): the same at the 2 m approach point
+  with the camera rendering at its configured rate and resolution (the simulator's whole share
+  of a closed-loop run: the detector and the rest of the on-board stack not included), for
+  ``min(--seconds, 10)`` simulated seconds.
 * ``python_us_per_tick``: Python time per hydro tick (forces, sensors, contacts), and
   ``mujoco_us_per_step``: ``mj_step`` alone, both in open water.
 * ``render_ms_640x480`` / ``render_ms_1024x768``: one camera frame (``Simulator.render_camera``).
@@ -21,6 +25,7 @@ import os
 import time
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("LP_NUM_THREADS", "1")  # per core: one rasterizer thread
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
@@ -85,6 +90,12 @@ def main() -> None:
     near.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
     rtf_near, _, _ = _rtf(near, min(args.seconds, 20.0))
 
+    cam = Simulator(cfg, seed=0, camera=True, perturbation=False)
+    p, yaw = pose_in_front(cfg.panel, cfg.mission.approach_distance_m)
+    cam.reset(NedPose(float(p[0]), float(p[1]), float(p[2]), 0.0, 0.0, yaw))
+    rtf_cam, _, rtf_cam_cpu = _rtf(cam, min(args.seconds, 10.0))
+    cam.close()
+
     out = {
         "physics_step_s": cfg.sim.physics_step_s,
         "hydro_substeps": cfg.sim.hydro_substeps,
@@ -92,6 +103,8 @@ def main() -> None:
         "realtime_factor_no_camera": round(rtf, 1),
         "realtime_factor_no_camera_cpu_time": round(rtf_cpu, 1),
         "realtime_factor_near_panel": round(rtf_near, 1),
+        "realtime_factor_with_camera": round(rtf_cam, 2),
+        "realtime_factor_with_camera_cpu_time": round(rtf_cam_cpu, 2),
         "load_average_1min": round(os.getloadavg()[0], 2),
         "python_us_per_tick": round(py_us, 1),
         "mujoco_us_per_step": round(mj_us, 2),

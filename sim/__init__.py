@@ -1,6 +1,8 @@
 """MuJoCo simulator of the Girona 500 I-AUV, its tank and the docking panel.
 
-``from sim import Simulator``; see ``sim/simulator.py`` for the physics and time stepping.
+``from sim import Simulator``; see ``sim/simulator.py`` for the time stepping and the layout
+(physics in ``sim/physics.py``, sensor delivery in ``sim/sensor_delivery.py``, rendering in
+``sim/rendering.py`` and ``sim/camera.py``).
 """
 
 from __future__ import annotations

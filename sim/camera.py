@@ -45,6 +45,10 @@ CAMERA_NAME = "front_camera"
 VEHICLE_BODY = "vehicle"
 #: Display gamma of rendered values (2 instead of sRGB's ~2.2: encoding is a square root).
 _GAMMA = 2.0
+#: Rows per strip of the per-pixel passes (cache blocking only: every pass is element-wise, so
+#: the image is the same for any strip height; 32 rows of 640 px keep a strip's float buffers
+#: in the L2 cache, which made the water model about twice as fast as whole-image passes).
+_STRIP_ROWS = 32
 
 
 def camera_mount_mj(cam: CameraConfig) -> tuple[FloatArray, FloatArray, float]:
@@ -105,11 +109,23 @@ def _transmission(range_m: NDArray[np.float32], w: _WaterTables) -> NDArray:
     return cv2.exp(cv2.multiply(cv2.merge([range_m, range_m, range_m]), w.neg_beta))
 
 
-def _water(rgb: NDArray[np.uint8], t: NDArray, w: _WaterTables) -> NDArray:
-    """``underwater_image`` from the transmission ``t`` (any row order, contiguous)."""
+def _water(
+    rgb: NDArray[np.uint8], t: NDArray, w: _WaterTables, out: NDArray | None = None
+) -> NDArray:
+    """``underwater_image`` from the transmission ``t`` (any row order, contiguous).
+
+    ``out``: a float32 buffer of ``rgb``'s shape to work in (each pass in place) and return;
+    None allocates the results.
+    """
     # I = J t + B (1 - t) = B + t (J - B), gamma-encoded: 255 sqrt(I)
-    d = cv2.add(cv2.LUT(rgb, w.lut), w.neg_veil)
-    return cv2.sqrt(cv2.add(cv2.multiply(d, t), w.veil))
+    if out is None:
+        d = cv2.add(cv2.LUT(rgb, w.lut), w.neg_veil)
+        return cv2.sqrt(cv2.add(cv2.multiply(d, t), w.veil))
+    cv2.LUT(rgb, w.lut, dst=out)
+    cv2.add(out, w.neg_veil, dst=out)
+    cv2.multiply(out, t, dst=out)
+    cv2.add(out, w.veil, dst=out)
+    return cv2.sqrt(out, dst=out)
 
 
 def underwater_image(
@@ -244,6 +260,15 @@ class CameraRenderer:
         self._option = mujoco.MjvOption()
         self._rgb = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
         self._depth = np.empty((cam.height_px, cam.width_px), dtype=np.float32)
+        # work buffers of the per-pixel passes, reused by every frame (see render_image)
+        hw3 = (cam.height_px, cam.width_px, 3)
+        sw = min(_STRIP_ROWS, cam.height_px), cam.width_px
+        self._img = np.empty(hw3, dtype=np.float32)
+        self._img_remap = np.empty(hw3, dtype=np.float32)
+        self._img_u8 = np.empty(hw3, dtype=np.uint8)
+        self._strip_den = np.empty(sw, dtype=np.float32)
+        self._strip_den3 = np.empty((*sw, 3), dtype=np.float32)
+        self._strip_t = np.empty((*sw, 3), dtype=np.float32)
         self._pad = 32
         self.reset(self._rng)
         self.frames_rendered = 0
@@ -375,32 +400,70 @@ class CameraRenderer:
         return lut[np.clip(segid, 0, ng)]
 
     def render_image(self, data: mujoco.MjData) -> NDArray[np.uint8]:
-        """The camera image (H, W, 3) RGB uint8 for the current state of ``data``."""
+        """The camera image (H, W, 3) RGB uint8 for the current state of ``data``.
+
+        The per-pixel passes (water model, noise, rounding) run on strips of rows that stay
+        in the cache, in the renderer's own buffers, on the buffers as read (rows bottom-up);
+        the 8-bit result is flipped once into the returned (new) array. The passes and their
+        float32 arithmetic are those of :func:`underwater_image` / ``_water``.
+        """
         o = self._optics
         water = o.model == "beer_lambert"
         self._render_pass(data, depth=water)
-        # all per-pixel work on the buffers as read (bottom-up rows), flipped once at the end
-        if water:
-            img = _water(self._rgb, self._transmission_up(), self._tables)
-        else:
-            img = self._rgb.astype(np.float32)
-        if self._remap is not None:  # the real camera's intrinsics (sim.plant.camera)
-            img = cv2.remap(
-                img,
-                self._remap[0],
-                self._remap[1],
-                cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_REPLICATE,
-            )
+        noise = None
         if o.pixel_noise_std > 0.0:
             i, j = self._rng.integers(0, self._pad, size=2)
             # rows pad - i ... of the flipped bank are rows i ... of the top-down one
             k = self._pad - int(i)
-            n = self._noise_up[k : k + self.height_px, j : j + self.width_px]
-            img = cv2.scaleAdd(n, float(o.pixel_noise_std), img)
+            noise = self._noise_up[k : k + self.height_px, j : j + self.width_px]
+        std = float(o.pixel_noise_std)
+        fused = self._remap is None  # a remap needs the whole image before the noise
+        for r0 in range(0, self.height_px, _STRIP_ROWS):
+            r1 = min(self.height_px, r0 + _STRIP_ROWS)
+            img = self._img[r0:r1]
+            if water:
+                self._water_rows(r0, r1, img)
+            else:
+                np.copyto(img, self._rgb[r0:r1], casting="unsafe")
+            if fused:
+                self._finish_rows(r0, r1, img, noise, std)
+        if not fused:  # the real camera's intrinsics (sim.plant.camera)
+            assert self._remap is not None
+            full = cv2.remap(
+                self._img,
+                self._remap[0],
+                self._remap[1],
+                cv2.INTER_LINEAR,
+                dst=self._img_remap,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            for r0 in range(0, self.height_px, _STRIP_ROWS):
+                r1 = min(self.height_px, r0 + _STRIP_ROWS)
+                self._finish_rows(r0, r1, full[r0:r1], noise, std)
         self.frames_rendered += 1
-        out = cv2.flip(cv2.convertScaleAbs(img), 0)  # round, saturate to uint8, rows top-down
-        return np.asarray(out, dtype=np.uint8)
+        out = np.empty_like(self._img_u8)  # the frame's own image (consumers keep frames)
+        cv2.flip(self._img_u8, 0, dst=out)  # rows top-down
+        return out
+
+    def _water_rows(self, r0: int, r1: int, out: NDArray) -> None:
+        """The water model of buffer rows ``r0:r1`` into ``out`` (float32, in place)."""
+        n = r1 - r0
+        den, den3, t = self._strip_den[:n], self._strip_den3[:n], self._strip_t[:n]
+        # exp(-beta_c r) with -beta_c r = (-beta_c ray zd) / (depth + zc)
+        cv2.add(self._depth[r0:r1], self._zc, dst=den)
+        cv2.merge([den, den, den], dst=den3)
+        cv2.divide(self._expo_num[r0:r1], den3, dst=t)
+        cv2.exp(t, dst=t)
+        _water(self._rgb[r0:r1], t, self._tables, out=out)
+
+    def _finish_rows(
+        self, r0: int, r1: int, img: NDArray, noise: NDArray | None, std: float
+    ) -> None:
+        """Sensor noise on ``img`` (rows ``r0:r1``, in place), then round and saturate into
+        the 8-bit buffer."""
+        if noise is not None:
+            cv2.scaleAdd(noise[r0:r1], std, img, dst=img)
+        cv2.convertScaleAbs(img, dst=self._img_u8[r0:r1])
 
     def render(self, data: mujoco.MjData, stamp_s: float) -> CameraFrame:
         """A :class:`CameraFrame` of the current state, stamped ``stamp_s`` [s]."""

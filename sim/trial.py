@@ -387,8 +387,14 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
                 "false_detections_injected": runner.detector.injected,
             },
             hold_worst_retraction_m=max(hold_retraction) if hold_retraction else None,
-            wall_time_s=time.perf_counter() - wall0,
             provenance=provenance(cfg, opts.profile),
+        )
+        # throughput: simulated seconds (the clock starts at 0 at the reset) per wall second
+        wall_s = time.perf_counter() - wall0
+        report.update(
+            sim_time_s=float(result.end_s),
+            wall_time_s=wall_s,
+            realtime_factor=float(result.end_s) / wall_s if wall_s > 0 else None,
         )
         if out_dir is not None:
             write_outputs(cfg, report, result, out_dir, runner)
@@ -436,3 +442,20 @@ __all__ = [
     "run_trial",
     "sample_start",
 ]
+
+
+def make_vehicle(
+    cfg: Config,
+    seed: int = 0,
+    start: NedPose | None = None,
+    profile: str = "nominal",
+    perturbation: bool = False,
+) -> Simulator:
+    """A simulated vehicle (``VehicleInterface``) for experiments other than a docking trial
+    (``iauv tune``'s step tests): no camera, the plant of ``profile`` drawn with ``seed``, at
+    ``start`` (default: the simulator's own), clock at 0."""
+    cfg, _ = apply_profile(cfg, profile, seed)
+    sim = Simulator(cfg, seed=seed, camera=False, perturbation=perturbation)
+    if start is not None:
+        sim.reset(start)
+    return sim

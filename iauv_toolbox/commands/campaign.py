@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..config.plant import PROFILE_NAMES
 from ._common import add_config_args, config_from_args
@@ -16,7 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="run many docking trials (random starts, some perturbed) in parallel",
         description="Random starts, a fraction with the perturbation thruster on, in parallel "
         "processes (or Ray tasks). Writes campaign.json and campaign_errors.png to --out and prints "
-        "a results table beside the paper's.",
+        "a results table beside the paper's and the throughput (simulated seconds per wall "
+        "second per worker, also in campaign.json).",
     )
     add_config_args(p)
     p.add_argument("--trials", type=int, required=True, help="number of trials")
@@ -73,6 +75,21 @@ def _argument_errors(args: argparse.Namespace) -> list[str]:
     return errors
 
 
+def throughput_line(tp: dict[str, Any]) -> str:
+    """One line: simulated seconds per wall second per worker (``campaign.json``'s
+    ``throughput``)."""
+
+    def x(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}x"
+
+    return (
+        f"throughput: {x(tp['realtime_factor_per_worker'])} real time per worker "
+        f"({tp['sim_time_s']:.0f} simulated s in {tp['trial_wall_time_s']:.0f} wall s over "
+        f"{tp['timed_trials']} trials); whole campaign "
+        f"{x(tp['realtime_factor_campaign_per_worker'])} per worker on {tp['workers']}"
+    )
+
+
 def run(args: argparse.Namespace) -> int:
     errors = _argument_errors(args)
     for msg in errors:
@@ -104,5 +121,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(results_table(res, cfg.control.backend))
     print(f"outcomes: {res['outcomes']}")
+    print(throughput_line(res["throughput"]))
     print(f"wrote {Path(args.out) / 'campaign.json'} and campaign_errors.png")
     return 0

@@ -11,6 +11,7 @@ import hashlib
 import json
 import math
 import multiprocessing as mp
+import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -148,6 +149,56 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
+def trial_timing(row: dict[str, Any]) -> dict[str, float | None]:
+    """A trial's ``sim_time_s``, ``wall_time_s`` and ``realtime_factor`` (simulated seconds per
+    wall second on the worker that ran it) from its report row.
+
+    ``sim_time_s`` is the row's own, else its ``end_s`` (the vehicle clock at the end of a run
+    that started at 0); ``realtime_factor`` is recomputed from the two, so it always equals
+    ``sim_time_s / wall_time_s``. A time that is missing or not a finite number is None, and so
+    is the factor then or when the wall time is not positive (a crashed trial has no times).
+    """
+    sim_f = _finite(row.get("sim_time_s", row.get("end_s")))
+    wall_f = _finite(row.get("wall_time_s"))
+    rtf = sim_f / wall_f if sim_f is not None and wall_f is not None and wall_f > 0 else None
+    return {"sim_time_s": sim_f, "wall_time_s": wall_f, "realtime_factor": rtf}
+
+
+def throughput(
+    rows: list[dict[str, Any]],
+    workers: int,
+    campaign_wall_s: float | None = None,
+    ran_now: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """The campaign's throughput: simulated seconds per wall second per worker.
+
+    ``realtime_factor_per_worker`` = sum of the trials' ``sim_time_s`` / sum of their
+    ``wall_time_s`` (each trial runs on one worker, its set-up and evaluation included), over
+    the rows with both times (``timed_trials`` of them). With ``campaign_wall_s`` (the wall
+    time of this run of the campaign), ``realtime_factor_campaign_per_worker`` = simulated
+    time of the trials run in it (``ran_now``, default all ``rows``) / (``campaign_wall_s`` x
+    the workers they kept busy, ``min(workers, len(ran_now))``): what the pool delivered,
+    start-up and a worker waiting for the last trial included.
+    """
+    timed = [t for t in map(trial_timing, rows) if t["realtime_factor"] is not None]
+    sim_s = float(sum(t["sim_time_s"] or 0.0 for t in timed))
+    wall_s = float(sum(t["wall_time_s"] or 0.0 for t in timed))
+    campaign_rtf = None
+    now = rows if ran_now is None else ran_now
+    if campaign_wall_s is not None and campaign_wall_s > 0 and now:
+        now_sim = sum(t["sim_time_s"] or 0.0 for t in map(trial_timing, now))
+        campaign_rtf = now_sim / (campaign_wall_s * min(workers, len(now)))
+    return {
+        "timed_trials": len(timed),
+        "sim_time_s": sim_s,
+        "trial_wall_time_s": wall_s,
+        "realtime_factor_per_worker": sim_s / wall_s if wall_s > 0 else None,
+        "workers": workers,
+        "campaign_wall_time_s": campaign_wall_s,
+        "realtime_factor_campaign_per_worker": campaign_rtf,
+    }
+
+
 def results_table(summary: dict[str, Any], controller: str) -> str:
     """The campaign's results laid out like the paper's §7, beside the paper's numbers."""
 
@@ -193,8 +244,10 @@ def run_campaign(
 
     ``profile`` (``nominal``, ``realistic``, ``hard``) is the plant profile every trial draws
     its plant from, with its own seed (see :mod:`sim.profiles`); each row records the draw.
-    ``campaign.json`` records the provenance (:func:`~iauv_toolbox.runtime.provenance.provenance`)
-    and the trials' wall times.
+    ``campaign.json`` records the provenance (:func:`~iauv_toolbox.runtime.provenance.provenance`),
+    the trials' wall times and the throughput (:func:`throughput`: simulated seconds per wall
+    second per worker; each row carries its ``sim_time_s``, ``wall_time_s`` and
+    ``realtime_factor``, :func:`trial_timing`).
 
     With ``out_dir`` every finished trial's row is appended to ``trials.jsonl`` at once, so an
     interrupted campaign loses at most the trials in flight; ``resume=True`` keeps the rows
@@ -252,12 +305,16 @@ def run_campaign(
         )
 
     rows: list[dict[str, Any]] = list(done)
+    ran_now: list[dict[str, Any]] = []
+    wall0 = time.perf_counter()
     bar = _progress(
         len(plan), enabled=progress, desc=f"campaign ({cfg.control.backend})", done=done
     )
 
     def finished(r: dict[str, Any]) -> None:
+        r.update(trial_timing(r))
         rows.append(r)
+        ran_now.append(r)
         log_row(r)
         bar(r)
 
@@ -281,8 +338,12 @@ def run_campaign(
     else:
         raise ValueError(f"engine must be 'local' or 'ray', is {engine!r}")
     bar(None)
+    campaign_wall_s = time.perf_counter() - wall0
     rows.sort(key=lambda r: r["seed"])
+    for r in rows:  # rows kept by --resume from before the fields existed get them too
+        r.update(trial_timing(r))
     summary = summarise(rows)
+    tp = throughput(rows, workers, campaign_wall_s, ran_now)
     walls = [float(r["wall_time_s"]) for r in rows if r.get("wall_time_s") is not None]
     result = {
         **summary,
@@ -296,6 +357,7 @@ def run_campaign(
             "mean": float(np.mean(walls)) if walls else None,
             "max": float(np.max(walls)) if walls else None,
         },
+        "throughput": tp,
         "provenance": provenance(cfg, profile),
         "rows": rows,
     }
@@ -430,6 +492,11 @@ def open_campaign_folder(
         if s in wanted and r["perturbation"] == wanted[s] and r["outcome"] != "ERROR":
             rows[s] = r
     return list(rows.values())
+
+
+def _finite(v: Any) -> float | None:
+    """``v`` as a float when it is a finite number, else None."""
+    return float(v) if _is_number(v) and math.isfinite(v) else None
 
 
 def _is_number(v: Any) -> bool:

@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from iauv_toolbox.runtime.campaign import PAPER, results_table, summarise, trial_plan
+from iauv_toolbox.commands.campaign import throughput_line
+from iauv_toolbox.runtime.campaign import (
+    PAPER,
+    results_table,
+    summarise,
+    throughput,
+    trial_plan,
+    trial_timing,
+)
 
 
 def test_plan_perturbs_the_requested_fraction_with_consecutive_seeds() -> None:
@@ -74,3 +82,36 @@ def test_table_shows_the_paper_beside_the_campaign() -> None:
     table = results_table(s, "pid")
     assert "11 / 12" in table and "2 / 2" in table
     assert f"{PAPER['sigma']['east_m'] * 100:.2f}" in table
+
+
+def timed_row(seed: int, sim_s: float | None, wall_s: float | None) -> dict:  # type: ignore[type-arg]
+    r = row(seed, "DOCKED", True, 0.0)
+    r.update(end_s=sim_s, wall_time_s=wall_s)
+    return r
+
+
+def test_trial_timing_is_simulated_over_wall_time_of_the_row() -> None:
+    """realtime_factor = sim_time_s / wall_time_s exactly (to 1e-12 relative); sim_time_s falls
+    back to the run's end_s; a row without a wall time (a crashed trial) has no factor."""
+    t = trial_timing(timed_row(0, 120.0, 48.0))
+    assert t == {"sim_time_s": 120.0, "wall_time_s": 48.0, "realtime_factor": pytest.approx(2.5)}
+    own = timed_row(1, 120.0, 40.0) | {"sim_time_s": 100.0, "realtime_factor": 99.0}
+    assert trial_timing(own)["realtime_factor"] == pytest.approx(100.0 / 40.0, rel=1e-12)
+    assert trial_timing(timed_row(2, 120.0, None))["realtime_factor"] is None
+    assert trial_timing({"seed": 3, "outcome": "ERROR"})["realtime_factor"] is None
+
+
+def test_campaign_throughput_is_total_simulated_over_total_trial_wall_time() -> None:
+    """Per worker: sum(sim) / sum(wall) over the timed rows (not the mean of the ratios);
+    campaign: simulated time / (campaign wall time x busy workers); untimed rows are skipped."""
+    rows = [timed_row(0, 100.0, 50.0), timed_row(1, 300.0, 50.0), timed_row(2, 80.0, None)]
+    tp = throughput(rows, workers=2, campaign_wall_s=60.0)
+    assert tp["timed_trials"] == 2
+    assert tp["sim_time_s"] == pytest.approx(400.0)
+    assert tp["trial_wall_time_s"] == pytest.approx(100.0)
+    assert tp["realtime_factor_per_worker"] == pytest.approx(4.0, rel=1e-12)
+    assert tp["realtime_factor_campaign_per_worker"] == pytest.approx(480.0 / 120.0, rel=1e-12)
+    one = throughput(rows[:1], workers=4, campaign_wall_s=60.0)  # one trial keeps one worker busy
+    assert one["realtime_factor_campaign_per_worker"] == pytest.approx(100.0 / 60.0, rel=1e-12)
+    assert throughput([], workers=2)["realtime_factor_per_worker"] is None
+    assert "4.00x real time per worker" in throughput_line(tp)

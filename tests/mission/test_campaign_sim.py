@@ -36,6 +36,16 @@ def test_short_campaign_every_trial_docks(tmp_path: Path) -> None:
     assert len(data["rows"]) == 3 and data["success_rate"] == 1.0
     assert set(data["sigma"]) == {"north_m", "east_m", "down_m", "yaw_deg"}
     assert (tmp_path / "campaign_errors.png").stat().st_size > 10_000
+    # throughput: every row's simulated seconds per wall second, and the campaign's over them
+    for r in data["rows"]:
+        assert r["sim_time_s"] == r["end_s"] > 0
+        assert r["realtime_factor"] == pytest.approx(r["sim_time_s"] / r["wall_time_s"], rel=1e-12)
+    tp = data["throughput"]
+    assert tp["timed_trials"] == 3
+    assert tp["realtime_factor_per_worker"] == pytest.approx(
+        sum(r["sim_time_s"] for r in data["rows"]) / sum(r["wall_time_s"] for r in data["rows"]),
+        rel=1e-12,
+    )
 
     # interrupted after two trials: --resume keeps them and runs only the third, which gives
     # the same report as before (same seed); another seed is refused before anything runs
