@@ -18,7 +18,7 @@ from importlib.metadata import entry_points
 from typing import NoReturn
 
 #: sub-command modules, in the order ``iauv --help`` lists them
-COMMANDS = ("dock", "replay", "campaign", "detect", "sim_demo", "config_cmd")
+COMMANDS = ("dock", "replay", "campaign", "detect", "tune", "sim_demo", "config_cmd")
 
 #: Exit code of every error a user can fix (bad flag, file, key) and of an internal error.
 EXIT_USAGE = 2

@@ -14,7 +14,12 @@ from ..runtime.outputs import folder_problem
 
 def add_config_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--config", metavar="FILE", help="configuration YAML (default: the shipped defaults)"
+        "--config",
+        metavar="FILE",
+        action="append",
+        help="configuration YAML (default: the shipped defaults); repeat it to layer files, "
+        "each later file's keys overriding the earlier ones' (e.g. --config base.yaml "
+        "--config tuned.yaml, the overlay iauv tune writes)",
     )
     p.add_argument(
         "--controller", choices=("pid", "mpc"), help="controller back end (overrides the config)"
@@ -46,14 +51,17 @@ def config_from_args(
     if getattr(args, "controller", None):
         overrides.setdefault("control", {})["backend"] = args.controller
     prog = f"iauv {getattr(args, 'command', '')}".rstrip()
+    paths = args.config or []
+    if isinstance(paths, str | Path):
+        paths = [paths]
     try:
-        cfg = load_config(args.config)
+        data: dict[str, Any] = {}
+        for path in paths:  # each file on its own first, so an error names its file
+            load_config(path)
+            data = _deep_merge(data, read_yaml(path))
         if not overrides:
-            return cfg
-        return config_from_dict(
-            _deep_merge(read_yaml(args.config) if args.config else {}, overrides),
-            flags or "the command-line options",
-        )
+            return config_from_dict(data, " + ".join(map(str, paths)) or "<defaults>")
+        return config_from_dict(_deep_merge(data, overrides), flags or "the command-line options")
     except ConfigError as err:
         print(f"{prog}: {err}", file=sys.stderr)
         return None

@@ -126,7 +126,19 @@ def axis_loops(cfg: Config, axis: str, v0: float = 0.0) -> AxisLoops:
     G = axis_plant(cfg, axis, v0)
     Cv = pid_tf(_gains(cfg, "velocity", axis), cfg.control.velocity.derivative_filter_s)
     Cp = pid_tf(_gains(cfg, "pose", axis), cfg.control.pose.derivative_filter_s)
-    dff = feedforward_slope(cfg, axis, v0)
+    return cascade_loops(axis, G, Cv, Cp, feedforward_slope(cfg, axis, v0))
+
+
+def cascade_loops(
+    axis: str,
+    G: ct.TransferFunction,
+    Cv: ct.TransferFunction,
+    Cp: ct.TransferFunction,
+    dff: float,
+) -> AxisLoops:
+    """The loops of the module docstring for any plant ``G``, velocity controller ``Cv``, pose
+    controller ``Cp`` and feed-forward slope ``dff`` (e.g. an identified plant,
+    :mod:`iauv_toolbox.tuning.design`)."""
     s = ct.tf("s")
     Lv = Cv * G
     Tv = (Cv + dff) * G / (1 + Lv)
