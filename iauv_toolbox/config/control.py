@@ -6,7 +6,7 @@ velocity loop maps a velocity error in m/s (rad/s) to a force in N (moment in N 
 ``kp`` is in N s/m (N m s/rad). ``integral_limit`` is in the loop's output unit.
 
 The default gains were tuned on the linearised per-axis plant of the configured vehicle
-(``iauv_toolbox.control.tuning``, notebook ``notebooks/pid_tuning.ipynb``) and checked in
+(``iauv_toolbox.control.tuning``, notebook ``notebooks/tune_velocity_pid.ipynb``) and checked in
 closed loop in MuJoCo (``tests/control/test_cascade_closed_loop.py``).
 """
 

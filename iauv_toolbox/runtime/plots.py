@@ -5,13 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+# a Figure of its own, not pyplot: importing this module must not switch the process's
+# backend (a notebook that writes a run's plots keeps its inline figures)
+from matplotlib.figure import Figure
 
-from .recorder import Recorder  # noqa: E402
+from .recorder import Recorder
 
 _PHASE_COLOURS = {
     "transit": "#dddddd",
@@ -35,7 +35,8 @@ def plot_trajectory(rec: Recorder, path: str | Path, title: str = "") -> Path:
     """
     a = rec.arrays()
     t = a["t_s"]
-    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    fig = Figure(figsize=(10, 9))
+    axes = fig.subplots(4, 1, sharex=True)
     labels = ["north [m]", "east [m]", "down [m]", "yaw [deg]"]
     idx = [0, 1, 2, 5]
     changes = rec.phase_changes
@@ -81,7 +82,6 @@ def plot_trajectory(rec: Recorder, path: str | Path, title: str = "") -> Path:
     fig.tight_layout()
     p = Path(path)
     fig.savefig(p, dpi=110)
-    plt.close(fig)
     return p
 
 
@@ -89,7 +89,8 @@ def plot_campaign_errors(
     rows: list[dict[str, Any]], path: str | Path, paper_sigma: dict[str, float]
 ) -> Path:
     """Per-trial pre-docking errors (north, east, down in cm, yaw in deg) with the paper's sigma."""
-    fig, axes = plt.subplots(1, 4, figsize=(13, 3.6))
+    fig = Figure(figsize=(13, 3.6))
+    axes = fig.subplots(1, 4)
     keys = [
         ("north_m", 100, "north [cm]"),
         ("east_m", 100, "east [cm]"),
@@ -125,5 +126,4 @@ def plot_campaign_errors(
     fig.tight_layout()
     p = Path(path)
     fig.savefig(p, dpi=110)
-    plt.close(fig)
     return p
