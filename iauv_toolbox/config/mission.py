@@ -104,8 +104,11 @@ class DockDetectionConfig(StrictModel):
     probe may be short (``panel.funnel_geometry.seat_axial_tolerance_m``)."""
     lateral_tol_m: float = Field(0.03, gt=0)
     """Measured lateral / vertical offset from the docking axis must be below this [m]."""
-    still_speed_m_s: float = Field(0.02, gt=0)
-    """Body speed (DVL-driven estimate) below which the vehicle counts as stopped [m/s]."""
+    still_speed_m_s: float = Field(0.005, gt=0)
+    """The mean body velocity over the settle window (DVL-driven estimate) must be slower than
+    this for the vehicle to count as stopped [m/s]: 0.5 cm/s over the 2 s window is 1 cm of
+    travel, the axial tolerance of a seated probe. The mean of the velocity, not of the speed:
+    noise does not bias it (the speed of a still vehicle averages about 1.4 cm/s)."""
     settle_s: float = Field(2.0, gt=0)
     """Seated conditions must hold this long before DOCKED [s]."""
     push_timeout_s: float = Field(15.0, gt=0)

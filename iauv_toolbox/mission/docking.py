@@ -130,8 +130,9 @@ class DockingMission:
         self._look = 0
         self._push_depth = 0.0
         self._push_yaw = 0.0
-        self._window: deque[tuple[float, np.ndarray, float]] = deque()
+        self._window: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._seat_ref: np.ndarray | None = None
+        self._seat_check = ""
         self._hold_ne: tuple[float, float] | None = None
 
     # ------------------------------------------------------------------ set-up
@@ -175,6 +176,7 @@ class DockingMission:
     # ------------------------------------------------------------------ helpers
     def _enter(self, phase: Phase, t: float, reason: str) -> None:
         self._window.clear()
+        self._seat_check = ""
         self.status.phase = phase
         self.status.changes.append(PhaseChange(t, phase, reason))
         self._t_phase = t
@@ -386,13 +388,23 @@ class DockingMission:
     ) -> tuple[np.ndarray, float] | None:
         """Add a sample; once samples cover ``span_s``, their mean and the mean speed."""
         if sample is not None:
-            self._window.append((t, sample, self._speed(state)))
+            tw = state.twist
+            self._window.append((t, sample, np.array([tw.u_m_s, tw.v_m_s, tw.w_m_s])))
         w = self._window
         while len(w) > 1 and w[1][0] <= t - span_s:
             w.popleft()
         if not w or t - w[0][0] < span_s - 1e-6:
             return None
-        return np.mean([x[1] for x in w], axis=0), float(np.mean([x[2] for x in w]))
+        speeds = [float(np.linalg.norm(x[2])) for x in w]
+        return np.mean([x[1] for x in w], axis=0), float(np.mean(speeds))
+
+    def _window_drift_speed(self) -> float:
+        """Norm of the mean body velocity over the window [m/s]: how fast the vehicle moves on
+        average. The mean of the speeds (:meth:`_window_mean`) is biased upward by sensor
+        noise (a still vehicle whose DVL-driven estimate has 1 cm/s of noise per axis averages
+        1.4 cm/s of speed); the mean of the velocities is not, and a probe sliding in or out
+        moves the vehicle with it."""
+        return float(np.linalg.norm(np.mean([x[2] for x in self._window], axis=0)))
 
     def predock_error(self, inp: MissionInputs, state: VehicleState) -> np.ndarray | None:
         """[x, y, z, yaw] error from the pre-docking pose in the panel frame [m, rad].
@@ -448,7 +460,11 @@ class DockingMission:
             p, rpy = relative_pose(
                 inp.detection.position_body_m, inp.detection.rpy_body_rad, np.zeros(3), np.zeros(3)
             )
-            R = rpy_to_matrix(*rpy)
+            # roll and pitch from the AHRS (gravity-referenced, the panel stands level), yaw
+            # and position from the camera: a camera mounted 1 deg off in pitch would otherwise
+            # place the bottom tip 0.65 m below the side ones 1.1 cm off its stop
+            ps = state.pose
+            R = rpy_to_matrix(ps.roll_rad, ps.pitch_rad, float(rpy[2]))
         elif inp.panel is not None:
             p = vehicle_in_panel_frame(state, inp.panel.pose)
             ps = state.pose
@@ -478,7 +494,8 @@ class DockingMission:
         stats = self._window_mean(sample, state, t, dd.settle_s)
         if stats is None:
             return False
-        o, v = stats
+        o, _ = stats
+        v = self._window_drift_speed()
         self._seat_ref = o[:4]
         dist_ok = abs(-o[0] - self.seated_distance_m) <= dd.seat_distance_tol_m
         # every tip within tolerance at every sample of the window, not on average: a window
@@ -489,6 +506,12 @@ class DockingMission:
         )
         lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
         seated = bool(dist_ok and tips_ok and lat_ok and v < dd.still_speed_m_s)
+        # what the last judgement saw, for the jam message: which condition failed
+        worst_tip = max(float(np.max(np.abs(s[4:-1]))) for _, s, _ in self._window)
+        self._seat_check = (
+            f"range {-o[0]:.3f} m, worst tip {1000 * worst_tip:+.1f} mm, "
+            f"lateral {100 * o[1]:+.1f}/{100 * o[2]:+.1f} cm, drift {100 * v:.1f} cm/s"
+        )
         if seated:
             frac = float(o[-1])
             self.status.docked_source = (
@@ -510,6 +533,8 @@ class DockingMission:
             self.status.jams += 1
             off = self.measured_offset(inp)
             rng = f"{-off[0]:.3f} m" if off is not None else "unknown"
+            if self._seat_check:
+                rng = self._seat_check.removeprefix("range ")
             self.status.recoveries += 1
             if self.status.recoveries > self.m.max_recoveries:
                 self.finish(Outcome.ABORTED_RETRIES, t, f"jammed (range {rng}); recoveries used")

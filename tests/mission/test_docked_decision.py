@@ -3,6 +3,7 @@ the report says whether a fresh camera measurement or only the EKF decided it.""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -13,7 +14,7 @@ from iauv_toolbox.geometry.rotations import rot_z
 from iauv_toolbox.interfaces.detection import PanelDetection
 from iauv_toolbox.mission.docking import DockingMission, MissionInputs, pose_in_front_of
 from iauv_toolbox.mission.outcomes import Phase
-from iauv_toolbox.types import NedPose, VehicleState
+from iauv_toolbox.types import BodyTwist, NedPose, VehicleState
 
 PANEL = NedPose(14.6, 4.0, 3.0, 0.0, 0.0, 0.0)
 DT = 0.05
@@ -91,6 +92,49 @@ def test_a_probe_backing_out_at_the_end_of_the_window_blocks_docked() -> None:
         s = _seated_state(m, t, yaw_rad=yaw_short)
         m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
         assert m.status.phase is Phase.PUSH, f"declared DOCKED at {t:.2f} s with a probe out"
+
+
+def test_a_camera_mounted_off_in_pitch_does_not_hide_a_seated_probe() -> None:
+    """A camera pitched 1 deg off its calibration (the hard profile's extrinsic error) measures
+    the panel pitched by 1 deg: placed with that pitch, the bottom tip (0.65 m below the side
+    ones) would read 1.1 cm off its stop on a seated vehicle. The tips are placed with the
+    AHRS's gravity-referenced roll and pitch (the panel stands level), so a seated vehicle is
+    DOCKED from the camera."""
+    m = DockingMission(load_config(None))
+    _pushing(m)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 10.0:
+        t += DT
+        s = _seated_state(m, t)
+        det = _detection(s, t)
+        det = dataclasses.replace(
+            det, rpy_body_rad=det.rpy_body_rad + np.array([0.0, math.radians(1.0), 0.0])
+        )
+        m.step(MissionInputs(t, s, Landmark(PANEL), det))
+    assert m.status.phase is Phase.DOCKED and m.status.docked_source == "camera"
+
+
+@pytest.mark.parametrize(
+    ("drift_m_s", "docked"), [(0.0, True), (0.015, False)], ids=["still", "sliding"]
+)
+def test_at_rest_is_judged_from_the_mean_velocity_not_the_mean_speed(
+    drift_m_s: float, docked: bool
+) -> None:
+    """1 cm/s of zero-mean noise per axis on the DVL-driven velocity of a still vehicle makes
+    its mean speed about 1.6 cm/s, which once kept a seated vehicle from ever being at rest
+    (hard profile, seed 1: three pushes seated for 10 s, all called jams). The mean velocity
+    is unbiased: a still vehicle is at rest, one sliding at 1.5 cm/s is not."""
+    m = DockingMission(load_config(None))
+    rng = np.random.default_rng(7)
+    _pushing(m)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 10.0:
+        t += DT
+        u, v, w = rng.normal(0.0, 0.01, 3) + np.array([drift_m_s, 0.0, 0.0])
+        s = _seated_state(m, t)
+        s = VehicleState(t, s.pose, BodyTwist(u, v, w, 0.0, 0.0, 0.0))
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+    assert (m.status.phase is Phase.DOCKED) is docked
 
 
 @pytest.mark.parametrize("seed", [4244])
