@@ -652,7 +652,9 @@ perception:
   orb:
     # Maximum number of keypoints extracted from a camera image [-].
     image_features: 1000
-    # Maximum number of keypoints extracted from each template scale [-].
+    # Maximum number of keypoints extracted from each template scale [-]. 120 saved about
+    # 0.5 ms per frame but lost the one long-range detection that maps the panel in turbid
+    # water (hard profile, seed 1: no detection in 42 s, where 150 detects at 38 s).
     template_features_per_scale: 150
     # Ratio between ORB pyramid levels [-].
     scale_factor: 1.2
@@ -663,7 +665,9 @@ perception:
     # ORB descriptor patch size (also the border left out) [px]; small patches keep keypoints
     # on a target only ~60 px wide (4 m away).
     patch_size_px: 15
-    # FAST corner threshold [grey levels].
+    # FAST corner threshold [grey levels]. Low, for the faint corners of a target seen
+    # through turbid water at range (12 was faster but, with 120 template features, missed the
+    # hard profile's long-range detections).
     fast_threshold: 7
     # Keypoint ranking: Harris response (stabler) or FAST score (cheaper) [-].
     score: harris
@@ -720,6 +724,9 @@ perception:
     margin: 0.4
     # ORB keypoints extracted from the enlarged region [-].
     features: 500
+    # The enlargement is reduced so that the enlarged region is at most this large (a large
+    # region is searched again at about its own resolution, with all the keypoints on it) [px].
+    max_zoomed_px: 560
   # Frame-to-frame prior.
   tracking:
     # Track between frames in :meth:`PanelDetector.detect`.
@@ -731,6 +738,9 @@ perception:
     region_margin: 0.6
     # Template scales between last width / window and last width x window are matched [-].
     scale_window: 2.0
+    # Maximum number of ORB keypoints extracted from the tracked region [-]: the region is
+    # mostly target, so half the full image's keypoints suffice (and cost half the matching).
+    features: 500
   # Photometric refinement and verification.
   refinement:
     # Refine the feature homography with ECC (cv2.findTransformECC) before the final PnP.
@@ -751,8 +761,39 @@ perception:
     # Reject when ECC moves any visible target corner farther than this from the feature
     # solution (it converged elsewhere) [px].
     max_corner_shift_px: 8.0
+    # ... unless it moved them at most this far and its homography explains at least
+    # ``min_verified_support`` times as many feature matches (within the RANSAC threshold) as
+    # the feature fit had inliers: then the feature fit was the poor one (an occluded target's
+    # inliers on one part of it extrapolate badly) and the ECC result is kept [px].
+    max_verified_shift_px: 40.0
+    # See ``max_verified_shift_px`` [-].
+    min_verified_support: 1.0
     # Fraction of the target that must be inside the image for ECC to run [-].
     min_visible_fraction: 0.25
+    # When positive, the template and the image are divided by their Gaussian-smoothed
+    # selves (this sigma) before ECC, so that uneven lighting (a spotlight gradient, vignetting,
+    # backscatter) does not pull the alignment; 0: off [px of the resampled template]. Measured
+    # with 20: on the synthetic scenes it halved the position error under uneven lighting and
+    # blur, on rendered frames it lowered the position error at 2-4 m by 20-45 % but raised the
+    # orientation error (to 1.4 deg on one 2 m view, from under 0.2): off by default.
+    gain_normalisation_px: 0.0
+    # A plain ECC correlation between this and ``min_correlation`` (an occluder hides part of
+    # the target) is not rejected outright: the occlusion-masked ECC below must then reach
+    # ``min_correlation`` on the unoccluded part [-].
+    occluded_min_correlation: 0.4
+    # When the plain ECC reaches less than this correlation, it is run again with the
+    # pixels that disagree with the template masked out (an occluder in front of the target: a
+    # manipulator arm, a fish), and that result is kept when it passes the same checks [-].
+    robust_below_correlation: 0.8
+    # Pixels whose normalised grey levels (zero mean, unit standard deviation over the target)
+    # differ from the template's by more than this are taken as occluded [standard deviations].
+    occlusion_residual: 1.0
+    # Gaussian sigma applied to both normalised images before they are compared, so that a
+    # small misalignment of the feature pose is not taken for occlusion [template px].
+    occlusion_smoothing_px: 2.0
+    # The occlusion-masked ECC runs only when at least this fraction of the target is left
+    # unmasked; below, the plain ECC's result stands [-].
+    min_unoccluded_fraction: 0.6
   # Degeneracy and plausibility checks.
   plausibility:
     # The projected target (whole quad) must cover at least this many pixels [px^2].
@@ -1064,6 +1105,23 @@ control:
     qp_max_iterations: 100
     # Convergence tolerance of the NLP solver (primal and dual infeasibility) [-].
     tolerance: 1.0e-06
+    # Evaluate the NLP's functions (cost, constraints, their derivatives, the Hessian) from C
+    # code compiled with ``compiler`` instead of CasADi's virtual machine: the same numbers
+    # (same iterates) about three times faster. The code is generated at construction (about
+    # 1 s) and compiled once per problem (tens of seconds at horizon 20), then loaded from
+    # ``compile_cache_dir``, keyed by a hash of the code: a changed weight, horizon or vehicle
+    # is a new problem. Off by default so that simulation campaigns and tests do not compile;
+    # on a vehicle, build the controller once before the mission starts.
+    compiled: false
+    # C compiler command used when ``compiled``.
+    compiler: gcc
+    # Compiler flags when ``compiled`` (``-shared -fPIC`` are added). With ``-O1`` the
+    # horizon-20 Hessian evaluated 4.7x faster than in the virtual machine (0.16 against
+    # 0.75 ms, one core); higher levels compile for longer.
+    compile_flags: [-O1]
+    # Directory of the compiled libraries; empty: ``$XDG_CACHE_HOME/iauv_toolbox/mpc``
+    # (``~/.cache/iauv_toolbox/mpc``).
+    compile_cache_dir: ''
     # Stop a solve after ``wall_clock_budget_s`` of real time. Only for real boards: it makes
     # results depend on machine load, so it is off in simulation (the iteration cap bounds the
     # effort instead).
@@ -1176,8 +1234,11 @@ mission:
     tip_shortfall_tol_m: 0.006
     # Measured lateral / vertical offset from the docking axis must be below this [m].
     lateral_tol_m: 0.03
-    # Body speed (DVL-driven estimate) below which the vehicle counts as stopped [m/s].
-    still_speed_m_s: 0.02
+    # The mean body velocity over the settle window (DVL-driven estimate) must be slower than
+    # this for the vehicle to count as stopped [m/s]: 0.5 cm/s over the 2 s window is 1 cm of
+    # travel, the axial tolerance of a seated probe. The mean of the velocity, not of the speed:
+    # noise does not bias it (the speed of a still vehicle averages about 1.4 cm/s).
+    still_speed_m_s: 0.005
     # Seated conditions must hold this long before DOCKED [s].
     settle_s: 2.0
     # A push that has not seated by then is a jam: back off and retry [s].

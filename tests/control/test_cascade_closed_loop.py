@@ -13,7 +13,7 @@ from collections.abc import Callable
 import mujoco
 import numpy as np
 import pytest
-from conftest import BACKENDS, ClosedLoop, Trace
+from closed_loop_harness import BACKENDS, ClosedLoop, Trace
 
 from iauv_toolbox.control.guidance import LosGuidance
 from iauv_toolbox.geometry.layout import pose_in_front
