@@ -47,8 +47,8 @@ def _split(item: str) -> tuple[str, list[str], str]:
     if not words:
         _fail("an empty benchmark item")
     name, args = words[0], words[1:]
-    stem = name if not args else name + "--" + re.sub(r"[^A-Za-z0-9_.]+", "-", "-".join(args))
-    return name, args, stem.strip("-")
+    slug = re.sub(r"[^A-Za-z0-9_.]+", "-", " ".join(args)).strip("-")
+    return name, args, name if not slug else f"{name}--{slug}"
 
 
 def run_one(name: str, args: list[str]) -> dict[str, Any]:
