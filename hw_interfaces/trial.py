@@ -89,8 +89,11 @@ def run_trial(cfg: Config, opts: TrialOptions, out_dir: str | Path | None = None
         tlog = Path(out_dir) / "link.tlog"
     vehicle = MavlinkVehicle(cfg, connect=opts.connect, tlog=tlog, camera=opts.camera)
     try:
-        vehicle.connect()
+        # the whole on-board stack before the link opens: its one-time costs (the EKF's
+        # compiled kernels, ~8 s on a fresh install; the MPC's solver build) must not pass
+        # while the boards' readings wait and go stale (a fresh clone once began LINK_LOST)
         runner = build_runner(cfg, vehicle)
+        vehicle.connect()
         mission = runner.mission
 
         def on_tick(_t: float) -> None:
