@@ -9,6 +9,10 @@ python3 -m venv .venv
 # opencv-python, which would shadow opencv-python-headless (REFERENCE §5); its runtime
 # dependencies are in the dev extra
 .venv/bin/python -m pip install -q --no-deps 'MAVProxy>=1.8.70'
+# compile the EKF's numba kernels into their on-disk cache once, before the suite's many
+# processes (companions, campaign workers) start: a cold first compile takes ~8 s, which a
+# real-time companion must not spend while its boards wait (see the README)
+.venv/bin/python -c "from iauv_toolbox.estimation import ekf_kernels; ekf_kernels.load()"
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/mypy
