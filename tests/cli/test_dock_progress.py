@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import os
 import pty
+import select
 
 import pytest
 
@@ -32,20 +33,35 @@ def test_progress_text_names_phase_time_range_and_speed() -> None:
 
 
 def _pty_output(draw: object, enabled: bool | None = None) -> str:
-    """What ``ProgressLine`` writes to a pseudo-terminal while ``draw(line)`` runs."""
+    """What ``ProgressLine`` writes to a pseudo-terminal while ``draw(line)`` runs.
+
+    The terminal side is closed before reading, then the master is read to its end (EIO on
+    Linux once the slave is closed and drained): a single non-blocking read could return only
+    the part of the output the line discipline had passed on so far.
+    """
     master, slave = pty.openpty()
     tty = os.fdopen(slave, "w")
     try:
         with ProgressLine(tty, enabled=enabled) as line:
             draw(line)  # type: ignore[operator]
-        os.set_blocking(master, False)
-        try:
-            return os.read(master, 4096).decode()
-        except BlockingIOError:
-            return ""
     finally:
         tty.close()
+    chunks: list[bytes] = []
+    try:
+        while True:
+            ready, _, _ = select.select([master], [], [], 2.0)
+            if not ready:
+                break
+            try:
+                data = os.read(master, 4096)
+            except OSError:  # EIO: slave closed and everything read
+                break
+            if not data:
+                break
+            chunks.append(data)
+    finally:
         os.close(master)
+    return b"".join(chunks).decode()
 
 
 def test_line_is_drawn_on_a_terminal_and_cleared_at_the_end() -> None:
