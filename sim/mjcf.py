@@ -13,12 +13,12 @@ from iauv_toolbox.config import Config
 from .mjcf_vehicle import actuators_xml, vehicle_body_xml, vehicle_defaults_xml
 
 
-def _world_parts(cfg: Config) -> tuple[str, str, str, str, str]:
-    """(defaults, assets, worldbody, visual, statistic) strings of the world."""
+def _world_parts(cfg: Config) -> tuple[str, str, str, str, str, str]:
+    """(defaults, assets, worldbody, background, visual, statistic) strings of the world."""
     from . import mjcf_world
 
     w = mjcf_world.world_xml(cfg)
-    return w.default, w.assets, w.worldbody, w.visual, mjcf_world.statistic_xml(cfg)
+    return w.default, w.assets, w.worldbody, w.background, w.visual, mjcf_world.statistic_xml(cfg)
 
 
 def build_model_xml(cfg: Config) -> str:
@@ -34,7 +34,7 @@ def build_model_xml(cfg: Config) -> str:
     str
         MJCF XML, loadable with ``mujoco.MjModel.from_xml_string``.
     """
-    defaults, assets, worldbody, visual, statistic = _world_parts(cfg)
+    defaults, assets, worldbody, background, visual, statistic = _world_parts(cfg)
     cam = cfg.vehicle.camera
     offw, offh = max(cam.width_px, 1024), max(cam.height_px, 768)
     if "<global" not in visual:
@@ -53,6 +53,7 @@ def build_model_xml(cfg: Config) -> str:
 <worldbody>
 {worldbody}
 {vehicle_body_xml(cfg)}
+{background}
 </worldbody>
 <actuator>
 {actuators_xml(cfg)}

@@ -71,8 +71,12 @@ _THRUSTER_POST_RADIUS_M = 0.03
 class WorldXml:
     """Pieces of MJCF that :func:`sim.mjcf.build_model_xml` splices into the model.
 
-    ``assets`` goes inside ``<asset>``, ``worldbody`` inside ``<worldbody>``, ``visual``
-    inside ``<visual>`` and ``default`` inside the top ``<default>``. ``roles`` maps each
+    ``assets`` goes inside ``<asset>``, ``worldbody`` inside ``<worldbody>`` before the
+    vehicle and ``background`` (the tank, in a static body) after it, ``visual`` inside
+    ``<visual>`` and ``default`` inside the top ``<default>``. The tank comes last so that
+    its large faces are drawn after what stands in front of them: the renderer's depth test
+    then rejects their hidden pixels before shading them (with software OpenGL that is
+    about a third of a frame; the image is the same). ``roles`` maps each
     collidable world geom's name to its role (:data:`ROLE_FUNNEL`, :data:`ROLE_STRUCTURE`,
     :data:`ROLE_TANK`); ``funnel_geoms`` maps each funnel's name to its geoms' names.
     """
@@ -81,6 +85,7 @@ class WorldXml:
     worldbody: str
     visual: str
     default: str
+    background: str = ""
     roles: dict[str, str] = field(default_factory=dict)
     funnel_geoms: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
@@ -573,12 +578,12 @@ def world_xml(cfg: Config) -> WorldXml:
             f'<light name="surface_light" directional="true" pos="{_f(light_pos)}" '
             f'dir="{_f(light_dir)}" diffuse="{dl:.4g} {dl:.4g} {dl:.4g}" specular="0.1 0.1 0.1" '
             f'castshadow="{"true" if o.shadows else "false"}"/>',
-            *tank.lines,
             f'<body name="panel" pos="{_f(pos)}" quat="{_f(quat)}">',
             *("  " + ln for ln in struct.lines),
             "</body>",
         ]
     )
+    background = "\n".join(['<body name="tank">', *("  " + ln for ln in tank.lines), "</body>"])
     cam = cfg.vehicle.camera
     roles = {**tank.roles, **struct.roles}
     return WorldXml(
@@ -586,6 +591,7 @@ def world_xml(cfg: Config) -> WorldXml:
         worldbody=body,
         visual=_visual(cfg, cam.width_px, cam.height_px),
         default=_defaults(cfg),
+        background=background,
         roles=roles,
         funnel_geoms=funnel_geoms,
     )
