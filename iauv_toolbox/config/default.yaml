@@ -1241,6 +1241,10 @@ mission:
     still_speed_m_s: 0.005
     # Seated conditions must hold this long before DOCKED [s].
     settle_s: 2.0
+    # Once the measured range is within this of the seated distance, the push holds depth and
+    # yaw where the vehicle is rather than at the pre-docking set-points, so the funnels set the
+    # final pose instead of fighting the heading and depth loops (0 = never) [m].
+    compliant_within_m: 0.03
     # A push that has not seated by then is a jam: back off and retry [s].
     push_timeout_s: 15.0
     # Time to back off to the pre-docking waypoint after a jam, before re-homing [s].

@@ -111,6 +111,10 @@ class DockDetectionConfig(StrictModel):
     noise does not bias it (the speed of a still vehicle averages about 1.4 cm/s)."""
     settle_s: float = Field(2.0, gt=0)
     """Seated conditions must hold this long before DOCKED [s]."""
+    compliant_within_m: float = Field(0.03, ge=0)
+    """Once the measured range is within this of the seated distance, the push holds depth and
+    yaw where the vehicle is rather than at the pre-docking set-points, so the funnels set the
+    final pose instead of fighting the heading and depth loops (0 = never) [m]."""
     push_timeout_s: float = Field(15.0, gt=0)
     """A push that has not seated by then is a jam: back off and retry [s]."""
     backoff_s: float = Field(4.0, gt=0)

@@ -130,6 +130,7 @@ class DockingMission:
         self._look = 0
         self._push_depth = 0.0
         self._push_yaw = 0.0
+        self._compliant = False  # this push has engaged: depth and yaw follow the funnels
         self._window: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._seat_ref: np.ndarray | None = None
         self._seat_check = ""
@@ -444,6 +445,7 @@ class DockingMission:
             ):
                 self._push_depth = wp.down_m
                 self._push_yaw = wp.yaw_rad
+                self._compliant = False
                 self.status.push_start_s = t
                 self._enter(Phase.PUSH, t, "settled at the pre-docking waypoint: push")
                 return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
@@ -543,7 +545,33 @@ class DockingMission:
                 Phase.BACKOFF, t, f"not seated after {dd.push_timeout_s:.0f} s (range {rng}): jam"
             )
             return self._step_backoff(inp, state, t)
+        self._follow_funnels(inp, state)
         return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+
+    def _follow_funnels(self, inp: MissionInputs, state: VehicleState) -> None:
+        """Once the probes are engaged, hold depth and yaw where the funnels put the vehicle.
+
+        Before engagement the push holds the pre-docking depth and yaw, which keeps the probes
+        on the funnel mouths. Those set-points come from the vehicle's estimate of the panel,
+        which is off the funnels' own axis by its calibration errors (a camera mounted 0.5 deg
+        off in yaw puts the set-point 0.5 deg off the seated heading). Once the measured range
+        is within ``dock_detection.compliant_within_m`` of the seated distance, the funnels
+        guide: holding the estimated set-point there makes the heading and depth loops fight
+        them, their integrals wind up against the back stops and lever a probe out, and the
+        vehicle never comes to rest (measured, realistic profile: a port probe levered 1-2 cm
+        out every ~3 s for 15 s, four jams, ABORTED_RETRIES while the vehicle could seat). From
+        engagement to the end of the push the set-points follow the estimated depth and yaw,
+        so the loops only damp motion and the funnels set the pose.
+        """
+        if not self._compliant:
+            off = self.measured_offset(inp)
+            if off is None:
+                return
+            within = self.m.dock_detection.compliant_within_m
+            self._compliant = bool(-off[0] <= self.seated_distance_m + within)
+        if self._compliant:
+            self._push_depth = state.pose.down_m
+            self._push_yaw = state.pose.yaw_rad
 
     def _step_backoff(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         assert inp.panel is not None

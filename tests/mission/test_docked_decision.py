@@ -151,3 +151,46 @@ def test_seed_4244_is_never_declared_docked_with_a_probe_short(seed: int) -> Non
     assert r["docked_source"] == "camera"
     assert r["stopped_by"] == "mission"
     assert r["provenance"]["config_sha256"] and r["profile"] == "nominal"
+
+
+def _push_request(m: DockingMission, t: float, s: VehicleState, fresh: bool = True):  # type: ignore[no-untyped-def]
+    return m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t) if fresh else None))
+
+
+def test_once_engaged_the_push_holds_depth_and_yaw_where_the_funnels_put_the_vehicle() -> None:
+    """Far from the funnels the push holds the pre-docking depth and yaw; within
+    ``compliant_within_m`` of the seated range it holds the vehicle's own (estimated) depth and
+    yaw, so a set-point off the funnels' axis by the calibration errors (here 0.5 deg and 1 cm)
+    no longer drives the heading and depth loops against the back stops."""
+    cfg = load_config(None)
+    m = DockingMission(cfg)
+    _pushing(m)
+    # pre-docking set-points biased by the calibration
+    m._push_depth, m._push_yaw = PANEL.down_m + 0.01, math.radians(0.5)
+    within = cfg.mission.dock_detection.compliant_within_m
+    p, _ = pose_in_front_of(PANEL, m.seated_distance_m + within + 0.05)  # probes in the mouths
+    far = VehicleState(0.05, NedPose(p[0], p[1], p[2] - 0.004, 0.0, 0.0, math.radians(0.3)))
+    req = _push_request(m, 0.05, far)
+    assert req.hold_depth_m == pytest.approx(PANEL.down_m + 0.01, abs=1e-12)
+    assert req.hold_yaw_rad == pytest.approx(math.radians(0.5), abs=1e-12)
+    # engaged: 1 cm from the seated range, the funnels have turned the vehicle to 0.1 deg
+    p, _ = pose_in_front_of(PANEL, m.seated_distance_m + 0.01)
+    near = VehicleState(0.10, NedPose(p[0], p[1], p[2] + 0.002, 0.0, 0.0, math.radians(0.1)))
+    req = _push_request(m, 0.10, near)
+    assert req.hold_depth_m == pytest.approx(near.pose.down_m, abs=1e-12)
+    assert req.hold_yaw_rad == pytest.approx(near.pose.yaw_rad, abs=1e-12)
+    # latched for the rest of the push: a probe levered back out keeps following, no snap back
+    back = VehicleState(0.15, NedPose(*far.pose.position, 0.0, 0.0, math.radians(-0.2)))
+    req = _push_request(m, 0.15, back, fresh=False)
+    assert req.hold_yaw_rad == pytest.approx(math.radians(-0.2), abs=1e-12)
+
+
+def test_compliance_can_be_switched_off() -> None:
+    cfg = load_config(overrides={"mission": {"dock_detection": {"compliant_within_m": 0.0}}})
+    m = DockingMission(cfg)
+    _pushing(m)
+    m._push_depth, m._push_yaw = PANEL.down_m, math.radians(0.5)
+    p, _ = pose_in_front_of(PANEL, m.seated_distance_m + 0.01)
+    s = VehicleState(0.05, NedPose(p[0], p[1], p[2], 0.0, 0.0, 0.0))
+    req = _push_request(m, 0.05, s)
+    assert req.hold_yaw_rad == pytest.approx(math.radians(0.5), abs=1e-12)
