@@ -2,13 +2,17 @@
 
 Prints one JSON object:
 
-* ``ms_640x480``, ``ms_1024x768``: median wall-clock detector time per frame [ms] over 12
-  frames at 1-4 m and relative yaw -20..20 deg, each searched in full (no tracking prior),
-  timed ``--repeat`` times with the best kept; ``cpu_ms_*`` the same as single-threaded
-  process CPU time (robust to other load on the machine); ``ms_640x480_tracking`` the median
-  over an approach from 4 m to 0.7 m at 10 Hz where each frame has the previous detection as
-  its prior (how the mission runs it), ``cpu_ms_640x480_tracking`` the same as single-threaded
-  process CPU time (per frame the best of ``--repeat`` approaches, then the median);
+* ``ms_640x480``, ``ms_1024x768``: median detector time per frame [ms] over 12 frames at
+  1-4 m and relative yaw -20..20 deg, each searched in full (no tracking prior), as process
+  CPU time with OpenCV on one thread (robust to other load on the machine), each frame timed
+  ``--repeat`` times with the best kept (``*_max`` the slowest frame);
+  ``ms_640x480_tracking`` the median over an approach from 4 m to 0.7 m at 10 Hz where each
+  frame has the previous detection as its prior (how the mission runs it), the same way (per
+  frame the best of ``--repeat`` approaches, then the median);
+* ``wall_ms_640x480``, ``wall_ms_1024x768``, ``wall_ms_640x480_tracking``: the same as
+  wall-clock time with OpenCV's default thread count (``opencv_threads``), for comparison;
+  ``hamming_search`` which descriptor search ran (``numba`` or ``opencv``, see
+  :mod:`iauv_toolbox.perception.hamming`);
 * ``pos_err_m_at_2m``, ``yaw_err_deg_at_2m``: mean position error [m] and mean absolute yaw
   error [deg] of the panel pose in the body frame at 2 m, relative yaw -30..30 deg
   (``*_max`` the worst of them);
@@ -44,7 +48,7 @@ from iauv_toolbox.config import Config, load_config  # noqa: E402
 from iauv_toolbox.geometry.layout import panel_frame  # noqa: E402
 from iauv_toolbox.geometry.rotations import relative_pose, wrap_angle  # noqa: E402
 from iauv_toolbox.interfaces.measurements import CameraFrame  # noqa: E402
-from iauv_toolbox.perception import PanelDetector  # noqa: E402
+from iauv_toolbox.perception import PanelDetector, hamming  # noqa: E402
 from iauv_toolbox.perception import pose as pz  # noqa: E402
 from iauv_toolbox.types import NedPose  # noqa: E402
 
@@ -146,7 +150,11 @@ def main() -> None:
         timing_poses = timing_poses[::3]
 
     det = PanelDetector.from_config(cfg)
-    out: dict[str, Any] = {"opencv": cv2.__version__, "opencv_threads": cv2.getNumThreads()}
+    out: dict[str, Any] = {
+        "opencv": cv2.__version__,
+        "opencv_threads": cv2.getNumThreads(),
+        "hamming_search": "numba" if hamming.load() is hamming.knn2_compiled else "opencv",
+    }
 
     # ORB detector: timing at both resolutions, accuracy at 640 x 480
     for w, h in ((640, 480), (1024, 768)):
@@ -157,14 +165,15 @@ def main() -> None:
         )
         frames = _render(c, timing_poses)
         cold = [lambda f=f: det.detect_in_camera(f[0].image, f[0].K) for f in frames]
-        ms = [_time_ms(fn, args.repeat) for fn in cold]
-        out[f"ms_{w}x{h}"] = float(np.median(ms))
-        out[f"ms_{w}x{h}_max"] = float(np.max(ms))
+        wall = [_time_ms(fn, args.repeat) for fn in cold]
+        out[f"wall_ms_{w}x{h}"] = float(np.median(wall))
+        out[f"wall_ms_{w}x{h}_max"] = float(np.max(wall))
         threads = cv2.getNumThreads()
         cv2.setNumThreads(1)
         cpu = [_time_ms(fn, args.repeat, time.process_time) for fn in cold]
         cv2.setNumThreads(threads)
-        out[f"cpu_ms_{w}x{h}"] = float(np.median(cpu))
+        out[f"ms_{w}x{h}"] = float(np.median(cpu))
+        out[f"ms_{w}x{h}_max"] = float(np.max(cpu))
         out[f"detected_{w}x{h}"] = int(sum(fn() is not None for fn in cold))
         out[f"frames_{w}x{h}"] = len(frames)
 
@@ -183,12 +192,12 @@ def main() -> None:
         return ms, n
 
     ms_track, n_track = run_approach(time.perf_counter)
-    out["ms_640x480_tracking"] = float(np.median(ms_track))
+    out["wall_ms_640x480_tracking"] = float(np.median(ms_track))
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     runs = [run_approach(time.process_time)[0] for _ in range(args.repeat)]
     cv2.setNumThreads(threads)
-    out["cpu_ms_640x480_tracking"] = float(np.median(np.min(np.array(runs), axis=0)))
+    out["ms_640x480_tracking"] = float(np.median(np.min(np.array(runs), axis=0)))
     out["detected_tracking"] = int(n_track)
     out["frames_tracking"] = len(seq)
 

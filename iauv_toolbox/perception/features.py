@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..config.perception import MatchingConfig
+from .hamming import Knn2
 from .template import PanelTemplate
 
 FloatArray = NDArray[np.float64]
@@ -54,13 +55,8 @@ def ratio_test(
     same_place_tol_m: float,
     same_place_max_distance: float,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-    """Lowe's ratio test on k = 2 matches, scale-pyramid aware.
-
-    A match passes when ``best < ratio * second``, or when both candidates are the same spot of
-    the target (within ``same_place_tol_m``) and the best is a close match (Hamming distance
-    <= ``same_place_max_distance``): the template holds each corner at several scales, and two
-    scales of one corner are not an ambiguity. Returns (query, train) indices.
-    """
+    """Lowe's ratio test on OpenCV's k = 2 matches (``knnMatch``): :func:`ratio_test_arrays`
+    on their distances and indices. Returns (query, train) indices."""
     # one pass over the DMatch objects (they are slow to touch from Python)
     rows = [
         (p[0].queryIdx, p[0].trainIdx, p[1].trainIdx, p[0].distance, p[1].distance)
@@ -70,19 +66,58 @@ def ratio_test(
     if not rows:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     r = np.array(rows, np.float64)
-    a = r[:, :3].astype(np.int64)
-    d = r[:, 3:]
-    gap = np.linalg.norm(template_points_m[a[:, 1]] - template_points_m[a[:, 2]], axis=1)
+    q_idx, t_idx = ratio_test_arrays(
+        r[:, 3:],
+        r[:, 1:3].astype(np.int64),
+        template_points_m,
+        ratio,
+        same_place_tol_m,
+        same_place_max_distance,
+    )
+    return r[q_idx, 0].astype(np.int64), t_idx
+
+
+def ratio_test_arrays(
+    distances: NDArray[np.generic],
+    indices: NDArray[np.generic],
+    template_points_m: FloatArray,
+    ratio: float,
+    same_place_tol_m: float,
+    same_place_max_distance: float,
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Lowe's ratio test on k = 2 matches, scale-pyramid aware.
+
+    A match passes when ``best < ratio * second``, or when both candidates are the same spot of
+    the target (within ``same_place_tol_m``) and the best is a close match (Hamming distance
+    <= ``same_place_max_distance``): the template holds each corner at several scales, and two
+    scales of one corner are not an ambiguity.
+
+    Parameters
+    ----------
+    distances : (N, 2) best and second-best Hamming distance of each query descriptor.
+    indices : (N, 2) their train (template) indices; a row whose second index is negative
+        (no second neighbour) never passes.
+    template_points_m : (M, 3) template points of the train indices, panel frame [m].
+
+    Returns
+    -------
+    (query, train) indices of the passing matches.
+    """
+    a = np.asarray(indices, np.int64).reshape(-1, 2)
+    d = np.asarray(distances, np.float64).reshape(-1, 2)
+    q = np.flatnonzero(a[:, 1] >= 0)
+    a, d = a[q], d[q]
+    gap = np.linalg.norm(template_points_m[a[:, 0]] - template_points_m[a[:, 1]], axis=1)
     ok = (d[:, 0] < ratio * d[:, 1]) | (
         (gap < same_place_tol_m) & (d[:, 0] <= same_place_max_distance)
     )
-    return a[ok, 0], a[ok, 1]
+    return q[ok].astype(np.int64), a[ok, 0]
 
 
 def match_features(
     gray: NDArray[np.uint8],
     orb: cv2.ORB,
-    matcher: cv2.DescriptorMatcher,
+    knn: Knn2,
     template: PanelTemplate,
     cfg: MatchingConfig,
     scale: float = 1.0,
@@ -97,7 +132,7 @@ def match_features(
     gray : (h, w) uint8 image, or a region of the image enlarged by ``scale`` whose top-left
         pixel is at ``offset_px`` in the image; returned pixels are image pixels.
     orb : the ORB extractor.
-    matcher : a Hamming brute-force matcher.
+    knn : the k = 2 Hamming nearest-neighbour search (:func:`.hamming.load`).
     template : the target's features.
     cfg : matching settings (ratio test).
     subset : template keypoint indices to match against (all when ``None``).
@@ -119,8 +154,10 @@ def match_features(
     else:
         train_d = train if train is not None else template.descriptors[subset]
         points = template.points_panel_m[subset]
-    q_idx, t_idx = ratio_test(
-        matcher.knnMatch(desc, train_d, k=2),
+    dist, nn = knn(np.asarray(desc, np.uint8), train_d)
+    q_idx, t_idx = ratio_test_arrays(
+        dist,
+        nn,
         points,
         cfg.ratio,
         cfg.same_place_tol_m,

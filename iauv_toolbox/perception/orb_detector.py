@@ -3,9 +3,9 @@
 Pipeline for one image (each stage in a module of its own)
 ----------------------------------------------------------
 1. :mod:`.features`: ORB keypoints and descriptors of the image (a small image pyramid).
-2. :mod:`.features`: k = 2 Hamming matching against the template's multi-scale descriptors;
-   Lowe ratio test; at least ``matching.min_matches`` matches (the paper's detection
-   requirement).
+2. :mod:`.features`: k = 2 Hamming matching (:mod:`.hamming`) against the template's
+   multi-scale descriptors; Lowe ratio test; at least ``matching.min_matches`` matches (the
+   paper's detection requirement).
 3. :mod:`.homography`: RANSAC homography panel plane (metres) -> image; inlier count and
    ratio. :mod:`.tracking`: the region of the last detection searched first, and a zoomed
    second look at a far target whose first fit is weak.
@@ -46,6 +46,7 @@ from ..interfaces.measurements import CameraFrame
 from . import pose as pz
 from .debug import DetectionDebug, draw_debug
 from .features import match_features, ratio_test
+from .hamming import load as load_knn2
 from .homography import degeneracy_reason, enough_inliers, fit_homography, target_quad_px
 from .refine import EccRefiner, FeatureSupport
 from .template import PanelTemplate, load_template, make_orb, to_gray
@@ -125,7 +126,7 @@ class PanelDetector:
         self.template = template
         self.landmark_id = landmark_id if landmark_id is not None else cfg.landmark_id
         self._orb = make_orb(cfg, cfg.orb.image_features, cfg.orb.image_levels)
-        self._matcher = cv2.BFMatcher(cv2.NORM_HAMMING)
+        self._knn = load_knn2()  # compiled (or loaded from numba's cache) now, not on a frame
         self.last_debug = DetectionDebug()
         self.rejections: Counter[str] = Counter()
         self.n_detections = 0
@@ -416,7 +417,7 @@ class PanelDetector:
         fm = match_features(
             gray,
             orb,
-            self._matcher,
+            self._knn,
             self.template if template is None else template,
             m,
             scale,
