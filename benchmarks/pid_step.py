@@ -5,6 +5,7 @@ Prints one JSON object::
     {"pid_step_us": ...,          # median of PidCascadeController.step (as benchmarks/mpc_solve.py)
      "pid_step_min_us": ...,      # best of the same samples
      "allocator_solve_us": ...,   # median of Allocator.solve on the cascade's wrenches
+     "pid_step_inspected_us": ...,  # step, then its intermediates read (last, state, terms)
      "cascade_plus_allocator_us": ...,
      "velocity_request_step_us": ..., "force_request_step_us": ...,
      "reference_matmul_6x6_us": ...}
@@ -87,7 +88,17 @@ def run(states: list[VehicleState], request: Request) -> dict[str, float]:
         t_pid.append(t1 - t0)
         t_alloc.append(t2 - t1)
     a_pid, a_alloc = np.array(t_pid) * 1e6, np.array(t_alloc) * 1e6
+    # the intermediates are built as arrays when read: what a step costs a caller that logs them
+    pid = PidCascadeController(cfg, allocator=alloc)
+    t_insp = []
+    for st in states:
+        t0 = time.perf_counter()
+        pid.step(st, request)
+        _ = (pid.last, pid.pose_pid.state, pid.pose_pid.terms, pid.velocity_pid.state)
+        _ = pid.velocity_pid.terms
+        t_insp.append(time.perf_counter() - t0)
     return {
+        "inspected": float(np.median(t_insp) * 1e6),
         "median": float(np.median(a_pid)),
         "min": float(a_pid.min()),
         "alloc": float(np.median(a_alloc)),
@@ -119,6 +130,7 @@ def main() -> None:
         "pid_step_us": round(wp["median"], 1),
         "pid_step_min_us": round(wp["min"], 1),
         "allocator_solve_us": round(wp["alloc"], 1),
+        "pid_step_inspected_us": round(wp["inspected"], 1),
         "cascade_plus_allocator_us": round(wp["both"], 1),
         "velocity_request_step_us": round(vel["median"], 1),
         "force_request_step_us": round(force["median"], 1),

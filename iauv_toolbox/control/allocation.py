@@ -14,6 +14,7 @@ setpoints through the same :class:`ThrusterModel` the simulator's thrusters use.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -182,6 +183,12 @@ class Allocator:
         self.force_min_n = -self.thruster_model.max_reverse_n.copy()
         self.force_max_n = self.thruster_model.max_forward_n.copy()
         self._bounds = feasibility_bounds(self.force_min_n, self.force_max_n)
+        # the same as Python floats for solve()'s fast path
+        self._bounds_lists = (self._bounds[0].tolist(), self._bounds[1].tolist())
+        self._force_min = self.force_min_n.tolist()
+        self._force_max = self.force_max_n.tolist()
+        for a in (self.pinv, self.force_min_n, self.force_max_n, *self._bounds):
+            a.flags.writeable = False  # copied as floats above
         self.last: AllocationResult | None = None
         self.rejected_inputs = 0
 
@@ -190,19 +197,35 @@ class Allocator:
         return max_axis_wrench(self.pinv, self.force_min_n, self.force_max_n)
 
     def solve(self, wrench: BodyWrench | FloatArray) -> AllocationResult:
-        """Allocate a wrench (BodyWrench or (6,) array [X Y Z K M N])."""
+        """Allocate a wrench (BodyWrench or (6,) array [X Y Z K M N]).
+
+        :func:`allocate_prioritised` and :meth:`ThrusterModel.setpoint_of_forces`; when the
+        pseudo-inverse's forces are within limits (no axis scaled), the per-thruster work is
+        done in Python floats (numpy calls cost more than the arithmetic for five thrusters).
+        """
         tau = wrench.as_array() if isinstance(wrench, BodyWrench) else np.asarray(wrench, float)
-        if tau.shape != (6,) or not np.isfinite(tau).all():
+        if tau.shape != (6,) or not all(map(math.isfinite, tau.tolist())):
             self.rejected_inputs += 1
             raise ValueError(f"wrench must be finite with shape (6,), is {tau.tolist()}")
-        f, scale = allocate_prioritised(
-            self.pinv, tau, self.force_min_n, self.force_max_n, self.order, self._bounds
-        )
+        f = (self.pinv @ tau).tolist()
+        if all(lo <= x <= hi for x, lo, hi in zip(f, *self._bounds_lists, strict=True)):
+            # feasible as asked: no axis is scaled; clip off the round-off tolerance
+            forces = [
+                lo if x < lo else hi if x > hi else x
+                for x, lo, hi in zip(f, self._force_min, self._force_max, strict=True)
+            ]
+            scale = np.ones(6)
+        else:
+            f_arr, scale = allocate_prioritised(
+                self.pinv, tau, self.force_min_n, self.force_max_n, self.order, self._bounds
+            )
+            forces = f_arr.tolist()
+        forces_n = np.array(forces)
         res = AllocationResult(
             requested=tau,
-            forces_n=f,
-            setpoints=self.thruster_model.setpoint_of_forces(f),
-            achieved=self.tam @ f,
+            forces_n=forces_n,
+            setpoints=np.array(self.thruster_model.setpoint_list(forces)),
+            achieved=self.tam @ forces_n,
             axis_scale=scale,
         )
         self.last = res

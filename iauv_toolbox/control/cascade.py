@@ -13,10 +13,14 @@ so K and M of the produced wrench are zero. Requests:
   through the cascade (the final push of §6); with ``hold_position_ne_m`` (docked) the contact
   hold (:mod:`.contact_hold`) sets sway force and yaw moment instead, depth stays in the cascade.
 
-Cost: one step is built from Python floats and a handful of (4,) arrays: the rotations of
-eq. (17) are written out (no 3 x 3 matrices), each PID gets arrays it need not re-check
-(:meth:`Pid.compute_checked`, the state having been checked once), axis masks are constants,
-and a loop whose axes are all active skips the per-axis reset.
+Cost: a step is Python floats from end to end (four axes: a numpy call, ~0.5-1 us, costs more
+than the arithmetic it would do): the rotations of eq. (17) are written out, each PID is fed
+float tuples it need not re-check (:meth:`Pid.update`, the state having been checked once),
+axis masks are constant tuples, and a loop whose axes are all active skips the per-axis reset.
+The intermediates (:attr:`PidCascadeController.last`, the PIDs' ``state`` and ``terms``) are
+kept as numbers and built as arrays when first read. ``tests/control/test_cascade_reference.py``
+checks a step against the equations written with matrices and :func:`~.pid.pid_update` (1e-12);
+``benchmarks/pid_step.py`` times it.
 
 Limits: desired velocities are bounded by ``vehicle.velocity_limits`` (or LOS's max_surge when
 ``control.limits.precedence == "guidance"``) and by the speed the max wrench can hold against
@@ -29,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,23 +60,33 @@ BoolArray = NDArray[np.bool_]
 AXIS_NAMES = ("surge", "sway", "heave", "yaw")
 
 
-def _mask(*active: bool) -> BoolArray:
+Mask = tuple[bool, bool, bool, bool]
+"""Active axes (surge, sway, heave, yaw)."""
+
+_ALL: Mask = (True, True, True, True)
+_NONE: Mask = (False, False, False, False)
+_DEPTH_YAW: Mask = (False, False, True, True)
+_DEPTH: Mask = (False, False, True, False)
+_VELOCITY_HOLDS: dict[tuple[bool, bool], Mask] = {
+    (False, False): _NONE,
+    (True, False): _DEPTH,
+    (False, True): (False, False, False, True),
+    (True, True): _DEPTH_YAW,
+}
+"""Pose axes active in velocity mode by (hold_depth_m given, hold_yaw_rad given)."""
+
+
+def _mask_array(active: Mask) -> BoolArray:
     m = np.array(active, dtype=bool)
     m.flags.writeable = False  # shared between steps (CascadeStep.pose_active): read-only
     return m
 
 
-_ALL = _mask(True, True, True, True)
-_NONE = _mask(False, False, False, False)
-_DEPTH_YAW = _mask(False, False, True, True)
-_DEPTH = _mask(False, False, True, False)
-_VELOCITY_HOLDS = {
-    (False, False): _NONE,
-    (True, False): _DEPTH,
-    (False, True): _mask(False, False, False, True),
-    (True, True): _DEPTH_YAW,
+_MASK_ARRAYS = {
+    m: _mask_array(m) for m in (_ALL, _NONE, _DEPTH_YAW, _DEPTH, *_VELOCITY_HOLDS.values())
 }
-"""Pose axes active in velocity mode by (hold_depth_m given, hold_yaw_rad given)."""
+_INVERSE = {m: tuple(not a for a in m) for m in _MASK_ARRAYS}
+_INVERSE_ARRAYS = {m: ~a for m, a in _MASK_ARRAYS.items()}
 _REQUEST_TYPES = (WaypointRequest, VelocityRequest, ForceRequest)
 
 
@@ -172,7 +187,8 @@ def velocity_limits(
 
 @dataclass(frozen=True)
 class CascadeStep:
-    """Intermediates of one cascade step (all (4,) arrays in surge, sway, heave, yaw order)."""
+    """Intermediates of one cascade step (all (4,) arrays in surge, sway, heave, yaw order;
+    built when :attr:`PidCascadeController.last` is first read after the step)."""
 
     mode: str
     """"waypoint", "velocity", "force" or "contact" (force request with the contact hold)."""
@@ -243,7 +259,13 @@ class PidCascadeController:
             )
         )
         self.contact_hold = ContactHold(c.contact_hold, c.max_dt_s)
-        self.last: CascadeStep | None = None
+        for a in (self.wrench_min, self.wrench_max, self.velocity_limit):
+            a.flags.writeable = False  # copied as floats below
+        self._wrench_min = self.wrench_min.tolist()
+        self._wrench_max = self.wrench_max.tolist()
+        self._velocity_limit = self.velocity_limit.tolist()
+        self._last: CascadeStep | None = None
+        self._last_raw: tuple[Any, ...] | None = None
         self.rejected_inputs = 0
 
     def reset(self) -> None:
@@ -251,7 +273,7 @@ class PidCascadeController:
         self.pose_pid.reset()
         self.velocity_pid.reset()
         self.contact_hold.reset()
-        self.last = None
+        self._last = self._last_raw = None
 
     # ------------------------------------------------------------------ helpers
     def _check(self, state: VehicleState, request: Request) -> None:
@@ -263,9 +285,13 @@ class PidCascadeController:
             raise err
 
     def _pose_loop(
-        self, state: VehicleState, target: WaypointRequest, active: BoolArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """Desired velocity (4,) of the pose PID and the pose error (eq. 16-17)."""
+        self,
+        state: VehicleState,
+        target: tuple[float, float, float, float],
+        active: Mask,
+    ) -> tuple[list[float], list[float]]:
+        """Desired velocity (4,) of the pose PID and the pose error (eq. 16-17), as lists
+        (0 on inactive axes); ``target`` is (north, east, down [m], yaw [rad])."""
         p, t = state.pose, state.twist
         cy, sy = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
         cr, sr = math.cos(p.roll_rad), math.sin(p.roll_rad)
@@ -276,28 +302,50 @@ class PidCascadeController:
         ve = sy * cp * u + (sy * sp * sr + cy * cr) * v + (sy * sp * cr - cy * sr) * w
         vd = -sp * u + cp * sr * v + cp * cr * w
         # eq. (17): errors in the yaw frame, as setpoint R(psi)' p' minus feedback R(psi)' p
-        tn, te = target.north_m, target.east_m
+        tn, te, td, tyaw = target
         pn, pe = p.north_m, p.east_m
-        setpoint = np.array([cy * tn + sy * te, cy * te - sy * tn, target.down_m, target.yaw_rad])
-        feedback = np.array([cy * pn + sy * pe, cy * pe - sy * pn, p.down_m, p.yaw_rad])
+        setpoint = (cy * tn + sy * te, cy * te - sy * tn, td, tyaw)
+        feedback = (cy * pn + sy * pe, cy * pe - sy * pn, p.down_m, p.yaw_rad)
         # derivative on the measurement: its rate in the yaw frame
-        rate = np.array(
-            [
-                cy * vn + sy * ve,
-                cy * ve - sy * vn,
-                vd,
-                euler_yaw_rate(p.roll_rad, p.pitch_rad, t.q_rad_s, t.r_rad_s),
-            ]
+        rate = (
+            cy * vn + sy * ve,
+            cy * ve - sy * vn,
+            vd,
+            euler_yaw_rate(p.roll_rad, p.pitch_rad, t.q_rad_s, t.r_rad_s),
         )
         pid = self.pose_pid
-        nu_d = pid.compute_checked(state.stamp_s, setpoint, feedback, feedback_rate=rate)
-        assert pid.terms is not None
+        nu_d = pid.update(float(state.stamp_s), setpoint, feedback, rate)
+        err = pid.last_error()
         if active is _ALL:
-            return nu_d.copy(), pid.terms.error.copy()
-        pid.reset(~active)
-        return np.where(active, nu_d, 0.0), np.where(active, pid.terms.error, 0.0)
+            return nu_d, err
+        pid.reset_axes(_INVERSE[active])
+        return (
+            [x if a else 0.0 for a, x in zip(active, nu_d, strict=True)],
+            [x if a else 0.0 for a, x in zip(active, err, strict=True)],
+        )
 
     # ------------------------------------------------------------------ contract
+    @property
+    def last(self) -> CascadeStep | None:
+        """Intermediates of the last step (built as arrays on first read), None before it."""
+        s = self._last
+        if s is None and self._last_raw is not None:
+            mode, pose_active, vel_active, e_pose, nu_d, nu, ff, wrench = self._last_raw
+            block = np.array((e_pose, nu_d, nu, ff), dtype=np.float64)
+            block[2] = block[1] - block[2]  # velocity error nu' - nu
+            if vel_active is not _ALL:
+                block[2, _INVERSE_ARRAYS[vel_active]] = 0.0
+            s = self._last = CascadeStep(
+                mode=mode,
+                pose_active=_MASK_ARRAYS[pose_active],
+                pose_error=block[0],
+                desired_velocity=block[1],
+                velocity_error=block[2],
+                feedforward=block[3],
+                wrench=np.array(wrench, dtype=np.float64),
+            )
+        return s
+
     def step(self, state: VehicleState, request: Request) -> BodyWrench:
         """Body wrench for ``request`` at ``state.stamp_s`` (K and M are zero).
 
@@ -308,35 +356,31 @@ class PidCascadeController:
         """
         self._check(state, request)
         p, t = state.pose, state.twist
-        lim = self.velocity_limit
         vel_active = _ALL
-        open_loop: FloatArray | None = None
-        nu_req: FloatArray | None = None
+        open_loop: tuple[float, float, float, float] | None = None
+        nu_req: list[float] | None = None
 
         if not isinstance(request, ForceRequest):
             self.contact_hold.reset()
         if isinstance(request, WaypointRequest):
             mode = "waypoint"
             pose_active = _ALL
-            target = request
+            target = (request.north_m, request.east_m, request.down_m, request.yaw_rad)
         elif isinstance(request, VelocityRequest):
             mode = "velocity"
-            pose_active = _VELOCITY_HOLDS[
-                (request.hold_depth_m is not None, request.hold_yaw_rad is not None)
-            ]
-            target = WaypointRequest(
+            depth, yaw = request.hold_depth_m, request.hold_yaw_rad
+            pose_active = _VELOCITY_HOLDS[(depth is not None, yaw is not None)]
+            target = (
                 p.north_m,
                 p.east_m,
-                p.down_m if request.hold_depth_m is None else request.hold_depth_m,
-                p.yaw_rad if request.hold_yaw_rad is None else request.hold_yaw_rad,
+                p.down_m if depth is None else depth,
+                p.yaw_rad if yaw is None else yaw,
             )
-            req = np.array([request.u_m_s, request.v_m_s, request.w_m_s, request.r_rad_s])
-            nu_req = np.minimum(np.maximum(req, -lim), lim)
+            req = (request.u_m_s, request.v_m_s, request.w_m_s, request.r_rad_s)
+            nu_req = [_clip(x, -m, m) for x, m in zip(req, self._velocity_limit, strict=True)]
         else:
             mode = "force"
-            target = WaypointRequest(
-                p.north_m, p.east_m, request.hold_depth_m, request.hold_yaw_rad
-            )
+            target = (p.north_m, p.east_m, request.hold_depth_m, request.hold_yaw_rad)
             y_hold, n_hold = self.contact_hold.wrench(state, request)
             if ContactHold.applies(request):
                 # docked: sway and yaw from the contact hold, depth through the cascade
@@ -345,40 +389,40 @@ class PidCascadeController:
             else:
                 pose_active = _DEPTH_YAW
             vel_active = pose_active
-            open_loop = np.array([request.x_n, request.y_n + y_hold, 0.0, n_hold])
+            open_loop = (request.x_n, request.y_n + y_hold, 0.0, n_hold)
 
-        nu_pose, e_pose = self._pose_loop(state, target, pose_active)
-        if pose_active is _ALL:
-            nu_d = nu_pose
-        else:
-            nu_d = np.where(pose_active, nu_pose, 0.0 if nu_req is None else nu_req)
+        nu_d, e_pose = self._pose_loop(state, target, pose_active)
+        if pose_active is not _ALL:
+            if nu_req is not None:
+                nu_d = [x if a else q for a, x, q in zip(pose_active, nu_d, nu_req, strict=True)]
             if vel_active is not _ALL:
-                nu_d = np.where(vel_active, nu_d, 0.0)
+                nu_d = [x if a else 0.0 for a, x in zip(vel_active, nu_d, strict=True)]
 
         # Model(nu') (eq. 18) with the net-buoyancy term from the attitude
-        ff = self.feedforward.evaluate(nu_d, p.roll_rad, p.pitch_rad)
+        ff = self.feedforward.evaluate_floats(nu_d, p.roll_rad, p.pitch_rad)
         if vel_active is not _ALL:
-            ff = np.where(vel_active, ff, 0.0)
-        nu = np.array([t.u_m_s, t.v_m_s, t.w_m_s, t.r_rad_s])
+            ff = [x if a else 0.0 for a, x in zip(vel_active, ff, strict=True)]
+        nu = (t.u_m_s, t.v_m_s, t.w_m_s, t.r_rad_s)
         # eq. (18): tau' = PID(nu, nu') + Model(nu'), bounded by the max wrench
         vpid = self.velocity_pid
-        tau4 = vpid.compute_checked(state.stamp_s, nu_d, nu, feedforward=ff)
-        if vel_active is _ALL:
-            vel_err = nu_d - nu
-        else:
-            vpid.reset(~vel_active)
+        tau4 = vpid.update(float(state.stamp_s), nu_d, nu, None, ff)
+        if vel_active is not _ALL:
+            vpid.reset_axes(_INVERSE[vel_active])
             assert open_loop is not None
-            held = np.minimum(np.maximum(open_loop, self.wrench_min), self.wrench_max)
-            tau4 = np.where(vel_active, tau4, held)
-            vel_err = np.where(vel_active, nu_d - nu, 0.0)
-        x_n, y_n, z_n, n_nm = tau4.tolist()
-        self.last = CascadeStep(
-            mode=mode,
-            pose_active=pose_active,
-            pose_error=e_pose,
-            desired_velocity=nu_d,
-            velocity_error=vel_err,
-            feedforward=ff,
-            wrench=np.array([x_n, y_n, z_n, 0.0, 0.0, n_nm]),
-        )
-        return BodyWrench(x_n, y_n, z_n, 0.0, 0.0, n_nm)
+            tau4 = [
+                x if a else _clip(f, lo, hi)
+                for a, x, f, lo, hi in zip(
+                    vel_active, tau4, open_loop, self._wrench_min, self._wrench_max, strict=True
+                )
+            ]
+        x_n, y_n, z_n, n_nm = tau4
+        wrench = (x_n, y_n, z_n, 0.0, 0.0, n_nm)
+        self._last = None
+        self._last_raw = (mode, pose_active, vel_active, e_pose, nu_d, nu, ff, wrench)
+        return BodyWrench(*wrench)
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    """``x`` clipped to [lo, hi] (as ``np.minimum(np.maximum(x, lo), hi)``)."""
+    x = lo if x < lo else x
+    return hi if x > hi else x

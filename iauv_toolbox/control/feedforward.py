@@ -14,6 +14,7 @@ not look at the measured velocity (open loop, §5).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -90,12 +91,18 @@ class FeedForward:
         self, desired_velocity: FloatArray, roll_rad: float = 0.0, pitch_rad: float = 0.0
     ) -> FloatArray:
         """:meth:`__call__` for a checked finite (4,) velocity, with the attitude given as roll
-        and pitch [rad] (the net-buoyancy term depends on nothing else). Per axis in Python
-        floats, the same arithmetic as :func:`polynomial_feedforward`."""
+        and pitch [rad] (the net-buoyancy term depends on nothing else)."""
+        return np.array(self.evaluate_floats(desired_velocity.tolist(), roll_rad, pitch_rad))
+
+    def evaluate_floats(
+        self, desired_velocity: Sequence[float], roll_rad: float = 0.0, pitch_rad: float = 0.0
+    ) -> list[float]:
+        """:meth:`evaluate` on four checked finite Python floats, as a list. Per axis, the same
+        arithmetic as :func:`polynomial_feedforward` and :func:`net_buoyancy_compensation`."""
         if not self.enabled:
-            return np.zeros(4)
+            return [0.0, 0.0, 0.0, 0.0]
         tau = []
-        for v, (a, b, c) in zip(desired_velocity.tolist(), self._abc, strict=True):
+        for v, (a, b, c) in zip(desired_velocity, self._abc, strict=True):
             s = abs(v)
             mag = a + b * s + c * s * s if s > 0.0 else 0.0  # eq. (18): Model(nu')
             tau.append(mag if v > 0.0 else -mag if v < 0.0 else 0.0 * mag)
@@ -108,7 +115,7 @@ class FeedForward:
             tau[1] += cp * sr * B
             tau[2] += cp * cr * B
             tau[3] += 0.0
-        return np.array(tau)
+        return tau
 
     def __call__(
         self, desired_velocity: ArrayLike, rotation_body_to_ned: FloatArray | None = None

@@ -19,13 +19,16 @@ than ``max_dt_s`` or going backwards resets the integral and the derivative memo
 loop must not act on stale state).
 
 Cost: the gains that do not change between calls (``kp / ti``, ``1 / tt``, ``-kp td``, the
-bounds) are derived once per :class:`PidParameters` (:attr:`PidParameters.derived`), and angle
-wrapping touches only the angular axes, so one evaluation is a few dozen array operations.
+bounds) are derived once per :class:`PidParameters` (:attr:`PidParameters.derived`). The pure
+:func:`pid_update` is the numpy reference; :class:`Pid` does the same operations per axis in
+Python floats (:meth:`Pid.update`), which for a handful of axes is several times faster than
+some twenty numpy calls, and builds its ``state`` / ``terms`` arrays only when they are read.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -299,6 +302,30 @@ def pid_update(
     return u, new_state, terms
 
 
+AxisConstants = tuple[float, float, float, float, float, float, float, float, bool, bool]
+"""Per axis: kp, -kp td, ki, kt, out_min, out_max, -integral_limit, integral_limit, has_i, wrap."""
+
+
+def axis_constants(params: PidParameters) -> tuple[AxisConstants, ...]:
+    """:attr:`PidParameters.derived` as one tuple of Python numbers per axis (for :class:`Pid`)."""
+    c = params.derived
+    return tuple(
+        zip(
+            params.kp.tolist(),
+            c.neg_kd.tolist(),
+            c.ki.tolist(),
+            c.kt.tolist(),
+            params.out_min.tolist(),
+            params.out_max.tolist(),
+            c.neg_integral_limit.tolist(),
+            params.integral_limit.tolist(),
+            c.has_i.tolist(),
+            params.wrap.tolist(),
+            strict=True,
+        )
+    )
+
+
 class Pid:
     """Stateful ``n``-axis PID: ``reset()``, ``compute(time_s, setpoint, feedback)``, ``set_parameters(...)``.
 
@@ -309,40 +336,145 @@ class Pid:
 
     Attributes
     ----------
+    state : PidState
+        Memory between calls (may be replaced, e.g. for a bumpless transfer).
     terms : PidTerms or None
         Intermediates of the last ``compute`` (P, I, D, feed-forward, saturation).
     dt_resets : int
         How many times a time-step jump (or time going backwards) reset the state.
+
+    Notes
+    -----
+    The arithmetic is :func:`pid_update`'s, operation for operation, written per axis in Python
+    floats (:meth:`update`): for a handful of axes each numpy call (~0.5-1 us) costs more than
+    the float operation it does. ``state`` and ``terms`` are built as arrays only when read.
+    A test checks this shell against :func:`pid_update` to 1e-12.
     """
 
     def __init__(self, params: PidParameters) -> None:
         self.params = params
-        self.state = PidState.zero(params.n)
-        self._reset_state = self.state  # the state of the last full reset (nothing since)
-        self.terms: PidTerms | None = None
         self.dt_resets = 0
+        # the state as Python numbers (PidState's fields), its PidState once built
+        self._integral: Sequence[float] = ()
+        self._last_feedback: Sequence[float] = ()
+        self._rate: Sequence[float] = ()
+        self._has_last: Sequence[bool] = ()
+        self._last_time_s: float | None = None
+        self._state: PidState | None = None
+        self._pristine = True
+        self._zero()
+        # the last evaluation: (dt, per axis (e, P, D, feed-forward, v, u), I, reset), its terms
+        self._terms_raw: tuple[float, list[tuple[float, ...]], Sequence[float], bool] | None = None
+        self._terms: PidTerms | None = None
+
+    # ------------------------------------------------------------------ attributes
+    @property
+    def params(self) -> PidParameters:
+        """Gains and limits (see :meth:`set_parameters`)."""
+        return self._params
+
+    @params.setter
+    def params(self, params: PidParameters) -> None:
+        self._params = params
+        self._axes = axis_constants(params)
+        self._n = params.n
+        self._wrap = params.wrap.tolist()
+        self._filter_s = params.derivative_filter_s
+        self._max_dt_s = params.max_dt_s
+        self._zeros = (0.0,) * self._n
+        self._ones = (True,) * self._n
 
     @property
     def n(self) -> int:
         """Number of axes."""
-        return self.params.n
+        return self._n
+
+    @property
+    def state(self) -> PidState:
+        """The memory between calls as a :class:`PidState` (built on first read after a change)."""
+        s = self._state
+        if s is None:
+            block = np.array((self._integral, self._last_feedback, self._rate), dtype=np.float64)
+            block.flags.writeable = False  # a copy: change the state by assigning a new one
+            s = self._state = PidState(
+                integral=block[0],
+                last_feedback=block[1],
+                rate=block[2],
+                has_last=np.array(self._has_last, dtype=bool),
+                last_time_s=self._last_time_s,
+            )
+        return s
+
+    @state.setter
+    def state(self, s: PidState) -> None:
+        n = self._n
+        for name in ("integral", "last_feedback", "rate", "has_last"):
+            shape = np.shape(getattr(s, name))
+            if shape != (n,):
+                raise ValueError(f"state.{name} must have shape ({n},), has {shape}")
+        self._integral = np.asarray(s.integral, dtype=np.float64).tolist()
+        self._last_feedback = np.asarray(s.last_feedback, dtype=np.float64).tolist()
+        self._rate = np.asarray(s.rate, dtype=np.float64).tolist()
+        self._has_last = np.asarray(s.has_last, dtype=bool).tolist()
+        self._last_time_s = None if s.last_time_s is None else float(s.last_time_s)
+        self._state = s
+        self._pristine = False
+
+    @property
+    def terms(self) -> PidTerms | None:
+        """Intermediates of the last evaluation (built on first read), None before the first."""
+        t = self._terms
+        if t is None and self._terms_raw is not None:
+            dt, rows, integral, reset = self._terms_raw
+            # one (6, n) block per evaluation: rows e, P, D, feed-forward, v, u
+            e, p, d, ff, v, u = np.array(rows, dtype=np.float64).T.copy()
+            t = self._terms = PidTerms(
+                dt_s=dt,
+                error=e,
+                p=p,
+                i=np.array(integral),
+                d=d,
+                feedforward=ff,
+                unsaturated=v,
+                output=u,
+                saturated=v != u,
+                reset=reset,
+            )
+        return t
+
+    def last_error(self) -> list[float]:
+        """``terms.error`` of the last evaluation as a list (without building ``terms``)."""
+        if self._terms_raw is None:
+            raise RuntimeError("last_error: no evaluation yet")
+        return [row[0] for row in self._terms_raw[1]]
+
+    # ------------------------------------------------------------------ the three calls
+    def _zero(self) -> None:
+        n = self._n
+        self._integral = self._last_feedback = self._rate = self._zeros
+        self._has_last = (False,) * n
+        self._last_time_s = None
+        self._state = None
+        self._pristine = True  # nothing since the last full reset
 
     def reset(self, axes: ArrayLike | None = None) -> None:
         """Forget integral and derivative memory, of all axes or of the boolean mask ``axes``."""
         if axes is None:
-            if self.state is not self._reset_state:  # (a reset of a reset PID changes nothing)
-                self.state = self._reset_state = PidState.zero(self.n)
+            if not self._pristine:  # (a reset of a reset PID changes nothing)
+                self._zero()
             return
         m = np.asarray(axes, dtype=bool)
         if m.shape != (self.n,):
             raise ValueError(f"axes mask must have shape ({self.n},), has {m.shape}")
-        s = self.state
-        self.state = replace(
-            s,
-            integral=np.where(m, 0.0, s.integral),
-            rate=np.where(m, 0.0, s.rate),
-            has_last=s.has_last & ~m,
-        )
+        self.reset_axes(m.tolist())
+
+    def reset_axes(self, mask: Sequence[bool]) -> None:
+        """:meth:`reset` of the axes where the checked length-``n`` ``mask`` is true."""
+        self._integral = [0.0 if m else x for m, x in zip(mask, self._integral, strict=True)]
+        self._rate = [0.0 if m else x for m, x in zip(mask, self._rate, strict=True)]
+        self._has_last = [h and not m for m, h in zip(mask, self._has_last, strict=True)]
+        self._state = None
+        self._pristine = False
 
     def set_parameters(self, **changes: ArrayLike | float) -> None:
         """Change gains or limits in place (same names as :meth:`PidParameters.create`); the
@@ -405,12 +537,97 @@ class Pid:
         feedforward: FloatArray | None = None,
     ) -> FloatArray:
         """:meth:`compute` for inputs the caller has already checked: finite (n,) float64
-        arrays it does not modify afterwards (a controller that builds them from a validated
-        state). No conversion or check is repeated."""
-        had_time = self.state.last_time_s is not None
-        u, self.state, self.terms = pid_update(
-            self.params, self.state, time_s, setpoint, feedback, feedback_rate, feedforward
+        arrays. No conversion or check is repeated."""
+        return np.array(
+            self.update(
+                float(time_s),
+                setpoint.tolist(),
+                feedback.tolist(),
+                None if feedback_rate is None else feedback_rate.tolist(),
+                None if feedforward is None else feedforward.tolist(),
+            )
         )
-        if had_time and self.terms.reset:
+
+    def update(
+        self,
+        time_s: float,
+        setpoint: Sequence[float],
+        feedback: Sequence[float],
+        feedback_rate: Sequence[float] | None = None,
+        feedforward: Sequence[float] | None = None,
+    ) -> list[float]:
+        """:meth:`compute_checked` on checked finite Python floats (length-``n`` sequences the
+        caller does not modify afterwards): the output as a list.
+
+        The same operations, in the same order, as :func:`pid_update`.
+        """
+        last_t = self._last_time_s
+        reset = last_t is None
+        dt = 0.0 if last_t is None else time_s - last_t
+        if dt < 0.0 or dt > self._max_dt_s:  # a stalled or restarted clock: start clean
             self.dt_resets += 1
-        return u
+            self._zero()
+            dt, reset = 0.0, True
+        if feedback_rate is not None:
+            rate: Sequence[float] = feedback_rate
+        elif dt > 0.0:
+            # finite difference of the measurement (wrapped on angles), low-pass filtered
+            alpha = dt / (self._filter_s + dt)
+            rate = [
+                (r + alpha * (_wrapped(f - f0, w) / dt - r)) if h else 0.0
+                for f, f0, r, h, w in zip(
+                    feedback,
+                    self._last_feedback,
+                    self._rate,
+                    self._has_last,
+                    self._wrap,
+                    strict=True,
+                )
+            ]
+        else:
+            rate = self._rate
+        integral = self._integral
+        ff = self._zeros if feedforward is None else feedforward
+        rows: list[tuple[float, ...]] = []
+        out: list[float] = []
+        new_integral: list[float] = []
+        for (kp, neg_kd, ki, kt, lo, hi, neg_ilim, ilim, has_i, wrap), s, f, r, i, w in zip(
+            self._axes, setpoint, feedback, rate, integral, ff, strict=True
+        ):
+            e = s - f
+            if wrap:  # e wrapped to [-pi, pi) on angular axes
+                e = (e + math.pi) % _TWO_PI - math.pi
+            p = kp * e
+            d = neg_kd * r  # derivative on the measurement: -kp td d(feedback)/dt
+            v = p + i + d + w
+            u = lo if v < lo else v  # clip to [out_min, out_max]
+            if u > hi:
+                u = hi
+            if dt > 0.0:
+                # integral of eq. (16) with back-calculation: dI/dt = kp/ti e + (u - v)/tt
+                j = i + dt * (ki * e + kt * (u - v))
+                j = neg_ilim if j < neg_ilim else j
+                if j > ilim:
+                    j = ilim
+                if not has_i:
+                    j = 0.0
+            else:
+                j = i
+            rows.append((e, p, d, w, v, u))
+            out.append(u)
+            new_integral.append(j)
+        self._integral = new_integral
+        self._last_feedback = feedback
+        self._rate = rate
+        self._has_last = self._ones
+        self._last_time_s = time_s
+        self._state = None
+        self._pristine = False
+        self._terms = None
+        self._terms_raw = (dt, rows, integral, reset)
+        return out
+
+
+def _wrapped(x: float, wrap: bool) -> float:
+    """``x`` wrapped to [-pi, pi) if ``wrap`` (an angle difference), else ``x``."""
+    return (x + math.pi) % _TWO_PI - math.pi if wrap else x

@@ -12,6 +12,9 @@ so with exponent ``k`` (2 by default) and dead band ``s0``::
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -30,6 +33,9 @@ class ThrusterModel:
         self.exponent = vehicle.thruster_model.exponent
         self.deadband = vehicle.thruster_model.deadband
         self.n = len(vehicle.thrusters)
+        self._limits = list(
+            zip(self.max_forward_n.tolist(), self.max_reverse_n.tolist(), strict=True)
+        )
 
     def _check(self, a: ArrayLike, name: str) -> FloatArray:
         v = np.asarray(a, dtype=np.float64)
@@ -59,6 +65,24 @@ class ThrusterModel:
             frac > 0.0, self.deadband + (1.0 - self.deadband) * frac ** (1.0 / self.exponent), 0.0
         )
         return np.where(f >= 0.0, mag, -mag)
+
+    def setpoint_list(self, forces_n: Sequence[float]) -> list[float]:
+        """:meth:`setpoint_of_forces` on checked finite Python floats, as a list (the same
+        arithmetic per thruster; a fractional power may differ from numpy's in the last bit)."""
+        db = self.deadband
+        span = 1.0 - db
+        root = 1.0 / self.exponent
+        out = []
+        for f, (f_fwd, f_rev) in zip(forces_n, self._limits, strict=True):
+            frac = f / f_fwd if f >= 0.0 else -f / f_rev
+            frac = 0.0 if frac < 0.0 else 1.0 if frac > 1.0 else frac  # clip to [0, 1]
+            if frac > 0.0:
+                # numpy evaluates ``** 0.5`` as sqrt: so does this, to the bit
+                mag = db + span * (math.sqrt(frac) if root == 0.5 else frac**root)
+            else:
+                mag = 0.0
+            out.append(mag if f >= 0.0 else -mag)
+        return out
 
     def clip_forces(self, forces_n: ArrayLike) -> FloatArray:
         """Forces limited to what each thruster can produce [N]."""
