@@ -20,8 +20,14 @@ default set-up (orthogonal collocation, IPOPT), as a user of do-mpc would write 
 the NLP's functions); ``compiled_*`` the same problem at the do-mpc horizon with
 ``control.mpc.compiled`` (the functions as compiled C, cached under ``~/.cache/iauv_toolbox``;
 ``compiled_build_s`` includes the compile when the cache is cold). ``cpu_*``: CPU time of the
-solver call (it does not grow with other processes' load as the wall-clock time does).
-``fallback_count``: steps where the PID fallback's wrench was used.
+solver call (it does not grow with other processes' load as the wall-clock time does; do-mpc's as
+``do_mpc_cpu_median_ms``, the ratio as ``cpu_speedup_vs_do_mpc``).
+``fallback_count``: steps where the PID fallback's wrench was used. ``qp_solves_max``: most
+QPs in one (warm) step. With the real-time iteration as ``control.mpc.solver`` the converged
+SQP (``sqp_qrqp``) runs as well, at the do-mpc horizon, as ``sqp_*``: the same NLP, solved to
+``tolerance`` every step. do-mpc (IPOPT) also converges every step; RTI does one QP per step
+and converges over the steps, so ``final_error_m`` / ``sqp_final_error_m`` /
+``do_mpc_final_error_m`` show whether the closed loop lost anything by it.
 
 Usage: ``python benchmarks/mpc_solve.py [--steps 200] [--horizons 10 20 40] [--no-compiled]``
 """
@@ -65,8 +71,12 @@ def _percentiles(t_s: list[float]) -> tuple[float, float]:
     return float(np.median(a)), float(np.percentile(a, 99))
 
 
-def run_mpc(horizon: int, steps: int, compiled: bool = False) -> dict[str, Any]:
-    mpc = {"horizon_steps": horizon, "compiled": compiled}
+def run_mpc(
+    horizon: int, steps: int, compiled: bool = False, solver: str | None = None
+) -> dict[str, Any]:
+    mpc: dict[str, Any] = {"horizon_steps": horizon, "compiled": compiled}
+    if solver is not None:
+        mpc["solver"] = solver
     cfg = load_config(overrides={"control": {"backend": "mpc", "mpc": mpc}})
     alloc = Allocator(cfg.vehicle, cfg.control.allocation)
     t_build = time.perf_counter()
@@ -74,7 +84,7 @@ def run_mpc(horizon: int, steps: int, compiled: bool = False) -> dict[str, Any]:
     build_s = time.perf_counter() - t_build
     dt = 1.0 / cfg.control.rate_hz
     x = START.copy()
-    solve, step, cpu = [], [], []
+    solve, step, cpu, qps = [], [], [], []
     for k in range(steps):
         st = _vehicle_state(k * dt, x)
         t0 = time.perf_counter()
@@ -83,6 +93,7 @@ def run_mpc(horizon: int, steps: int, compiled: bool = False) -> dict[str, Any]:
         if ctrl.last is not None and ctrl.last.solution is not None:
             solve.append(ctrl.last.solution.solve_time_s)
             cpu.append(ctrl.last.solution.cpu_time_s)
+            qps.append(ctrl.last.solution.qp_solves)
         f = alloc.solve(w).forces_n
         x = step_np(x, f, PUSH, ctrl.params, dt, 4)
     med, p99 = _percentiles(solve[1:])  # the first (cold) solve is reported separately
@@ -94,6 +105,7 @@ def run_mpc(horizon: int, steps: int, compiled: bool = False) -> dict[str, Any]:
         "cpu_p99_ms": cpu_p99,
         "cold_ms": solve[0] * 1e3,
         "step_median_ms": _percentiles(step)[0],
+        "qp_solves_max": int(max(qps[1:])),
         "fallback_count": ctrl.fallback_count,
         "fallback_fraction": ctrl.fallback_fraction,
         "final_error_m": float(np.linalg.norm(x[:3] - [TARGET.north_m, TARGET.east_m, 2.5])),
@@ -168,17 +180,19 @@ def run_do_mpc(horizon: int, steps: int) -> dict[str, Any]:
     xs = START.copy()
     mpc.x0 = xs.reshape(-1, 1)
     mpc.set_initial_guess()
-    times = []
+    times, cpu = [], []
     for _ in range(steps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         u = np.asarray(mpc.make_step(xs.reshape(-1, 1))).ravel()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         w = p.tam @ u
         xs = step_np(xs, alloc.solve(w).forces_n, PUSH, p, dt, 4)
     med, p99 = _percentiles(times[1:])
     return {
         "median_ms": med,
         "p99_ms": p99,
+        "cpu_median_ms": _percentiles(cpu[1:])[0],
         "final_error_m": float(np.linalg.norm(xs[:3] - [TARGET.north_m, TARGET.east_m, 2.5])),
     }
 
@@ -204,11 +218,18 @@ def main() -> None:
         "cpu_p99_ms": [r["cpu_p99_ms"] for r in runs],
         "cold_ms": [r["cold_ms"] for r in runs],
         "step_median_ms": [r["step_median_ms"] for r in runs],
+        "qp_solves_max": [r["qp_solves_max"] for r in runs],
         "fallback_count": [r["fallback_count"] for r in runs],
         "fallback_fraction": [r["fallback_fraction"] for r in runs],
         "final_error_m": [r["final_error_m"] for r in runs],
         "solver": load_config().control.mpc.solver,
     }
+    if out["solver"] != "sqp_qrqp":  # the converged SQP as the peer, same run
+        q = run_mpc(args.do_mpc_horizon, args.steps, solver="sqp_qrqp")
+        out["sqp_horizon"] = args.do_mpc_horizon
+        keys = ("median_ms", "p99_ms", "cpu_median_ms", "cpu_p99_ms", "cold_ms")
+        for key in (*keys, "qp_solves_max", "fallback_count", "final_error_m"):
+            out[f"sqp_{key}"] = q[key]
     if not args.no_compiled:
         c = run_mpc(args.do_mpc_horizon, args.steps, compiled=True)
         out["compiled_horizon"] = args.do_mpc_horizon
@@ -220,10 +241,13 @@ def main() -> None:
         out["do_mpc_horizon"] = args.do_mpc_horizon
         out["do_mpc_median_ms"] = d["median_ms"]
         out["do_mpc_p99_ms"] = d["p99_ms"]
+        out["do_mpc_cpu_median_ms"] = d["cpu_median_ms"]
         out["do_mpc_final_error_m"] = d["final_error_m"]
         if args.do_mpc_horizon in args.horizons:
             ours = out["median_ms"][args.horizons.index(args.do_mpc_horizon)]
             out["speedup_vs_do_mpc"] = d["median_ms"] / ours
+            i = args.horizons.index(args.do_mpc_horizon)  # CPU time: robust to others' load
+            out["cpu_speedup_vs_do_mpc"] = d["cpu_median_ms"] / out["cpu_median_ms"][i]
         if "compiled_median_ms" in out:
             out["compiled_speedup_vs_do_mpc"] = d["median_ms"] / out["compiled_median_ms"]
     except ImportError as err:

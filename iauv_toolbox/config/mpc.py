@@ -17,8 +17,9 @@ from .base import StrictModel, nonnegative_each, positive_each
 #: Four floats, one per controlled degree of freedom: surge/north, sway/east, heave/down, yaw.
 Vec4 = tuple[float, float, float, float]
 
-MpcSolver = Literal["sqp_qrqp", "ipopt"]
+MpcSolver = Literal["sqp_qrqp", "rti_qrqp", "ipopt"]
 MpcHessian = Literal["gauss_newton_dynamics", "exact", "gauss_newton"]
+MpcRtiHessian = Literal["same", "gauss_newton_dynamics", "exact", "gauss_newton"]
 
 
 class MpcDisturbanceObserverConfig(StrictModel):
@@ -90,9 +91,33 @@ class MpcConfig(StrictModel):
     under a force request: the fixed X / Y force leaves them no freedom, and an active bound
     on them made the QP singular (a waypoint-to-force switch from rest failed every time)."""
 
-    solver: MpcSolver = "sqp_qrqp"
-    """NLP solver: CasADi ``sqpmethod`` with the ``qrqp`` QP solver, or IPOPT (both use the
-    Hessian chosen by ``hessian``)."""
+    solver: MpcSolver = "rti_qrqp"
+    """NLP solver: ``"sqp_qrqp"``, CasADi ``sqpmethod`` with the ``qrqp`` QP solver, iterated
+    to ``tolerance`` every step; ``"rti_qrqp"``, the real-time iteration (Diehl et al. 2005,
+    acados' ``SQP_RTI``): each warm-started step does ``rti_iterations`` linearisations at
+    the shifted last plan, each one ``qrqp`` QP with its full step, so the work per step is
+    bounded (set-point changes no longer cost several SQP iterations) and the plan converges
+    to the NLP's solution over the following steps; a cold start (first step, request-kind
+    change) is solved by ``sqpmethod`` as with ``"sqp_qrqp"``. Default ``"rti_qrqp"``: in one
+    run of benchmarks/mpc_solve.py (horizon 20, one core, CPU time of the solve) median 2.1
+    against 3.9 ms and p99 3.3 against 12.6 ms for ``"sqp_qrqp"``, with the same final error
+    (1.36 mm) and no fallback; repeated at a fixed state its iterates reach the SQP's solution
+    to 2e-7. ``"ipopt"``: IPOPT. All use the Hessian chosen by ``hessian`` (the real-time
+    iteration: ``rti_hessian``)."""
+    rti_iterations: int = Field(1, ge=1, le=50)
+    """Linearisations (each one QP, full step) per warm-started control step with
+    ``solver = "rti_qrqp"`` [-]; 1 is the classic real-time iteration. ``max_iterations``
+    caps it too (0: every step fails, as with the other solvers)."""
+    rti_hessian: MpcRtiHessian = "same"
+    """Hessian of the real-time iteration's QPs (``solver = "rti_qrqp"``) [-]: ``"same"`` as
+    ``hessian`` (which the cold-start SQP uses), or one of its values. ``"gauss_newton"``
+    (acados' usual choice) evaluates in half the time (0.38 against 0.83 ms at horizon 20)
+    and its iterates reach the same solution (at a fixed state, as fast in the case tested);
+    the closed loop has been checked less with it (one docking, the MPC tests)."""
+    rti_qp_restarts: int = Field(3, ge=0, le=20)
+    """With ``solver = "rti_qrqp"``: times a QP is restarted from its own result when ``qrqp``
+    reports convergence with a bound still broken beyond ``tolerance`` [-] (seen from cold
+    guesses: 0.56 N beyond a thruster limit); after that the step fails (PID fallback)."""
     hessian: MpcHessian = "gauss_newton_dynamics"
     """Hessian of the Lagrangian given to the solver [-]: ``"gauss_newton"`` is ``2 J_r^T J_r``
     of the least-squares cost (PSD); ``"gauss_newton_dynamics"`` adds the exact curvature of
@@ -111,7 +136,7 @@ class MpcConfig(StrictModel):
     """Iteration cap of the NLP solver [-]; bounds the effort per step deterministically.
     0 forces every solve to fail (fault injection: the PID fallback runs)."""
     qp_max_iterations: int = Field(100, ge=1, le=10000)
-    """Iteration cap of the QP sub-solver (``sqp_qrqp`` only) [-]."""
+    """Iteration cap of the QP sub-solver (``sqp_qrqp``, ``rti_qrqp``) [-]."""
     tolerance: float = Field(1e-6, gt=0.0, le=1e-1)
     """Convergence tolerance of the NLP solver (primal and dual infeasibility) [-]."""
     compiled: bool = False

@@ -10,6 +10,8 @@ Modules, in the order the data flows through them:
     The body-frame disturbance observer (:func:`disturbance_update`, :func:`lagged_mean_force`).
 ``problem``
     The optimal-control problem, its solver and warm starts (:class:`MpcProblem`).
+``rti``
+    The real-time iteration: one linearisation and one QP per warm step (:class:`RealTimeIteration`).
 ``codegen``
     The problem's functions as compiled C, cached on disk (``MpcConfig.compiled``).
 ``controller``
@@ -35,6 +37,7 @@ from .model import (
 )
 from .observer import disturbance_update, lagged_mean_force
 from .problem import MpcProblem, MpcSolution
+from .rti import RealTimeIteration, RtiResult
 from .targets import N_REF, MpcTarget, request_target
 
 __all__ = [
@@ -48,6 +51,8 @@ __all__ = [
     "MpcSolution",
     "MpcStepInfo",
     "MpcTarget",
+    "RealTimeIteration",
+    "RtiResult",
     "discrete_dynamics",
     "discrete_dynamics_dt",
     "disturbance_update",

@@ -36,6 +36,11 @@ The plan is shifted as the warm start only while the request kind stays the same
 change (e.g. waypoint to force) the constraint set and the weights differ, so the solve starts
 cold (the model rolled out under the last forces, no multipliers).
 
+With ``MpcConfig.solver = "rti_qrqp"`` a warm-started step is the real-time iteration of
+:mod:`.rti` instead: one linearisation at the shifted plan and one QP, its full step taken,
+so the effort per step no longer depends on how far the optimum moved; cold starts are
+still solved by ``sqpmethod`` to convergence. The NLP is the same.
+
 Most of a solve is the evaluation of the NLP's functions (at horizon 20 the Hessian alone is
 139 k virtual-machine instructions) and the QP; with ``MpcConfig.compiled`` the functions are
 evaluated from compiled C (:mod:`.codegen`), with the same iterates.
@@ -56,6 +61,7 @@ from numpy.typing import NDArray
 from ...config.mpc import MpcConfig
 from .codegen import compiled_library, default_cache_dir
 from .model import N_DIST, N_STATE, MpcModelParams, discrete_dynamics
+from .rti import RealTimeIteration
 from .targets import N_REF, MpcTarget
 
 FloatArray = NDArray[np.float64]
@@ -92,6 +98,13 @@ class MpcSolution:
     w: FloatArray
     lam_g: FloatArray
     lam_x: FloatArray
+    qp_solves: int = -1
+    """QPs solved (``sqp_qrqp``: one per SQP iteration; ``rti_qrqp``: ``rti_iterations``;
+    -1 for IPOPT)."""
+    qp_iterations: int = -1
+    """Active-set iterations over those QPs (``rti_qrqp`` only; -1 otherwise)."""
+    qp_restarts: int = 0
+    """Restarts of a QP whose reported solution broke a bound (``rti_qrqp`` only)."""
 
 
 class _WallClockStop(ca.Callback):  # type: ignore[misc]
@@ -214,14 +227,18 @@ class MpcProblem:
         nlp = {"x": wv, "p": P, "f": ca.dot(rv, rv), "g": gv}
         lam_f = ca.SX.sym("lam_f")
         lam_g = ca.SX.sym("lam_g", self.ng)
-        if cfg.hessian == "exact":  # residual and dynamics curvature
-            h_lag = ca.hessian(lam_f * ca.dot(rv, rv) + ca.dot(lam_g, gv), wv)[0]
-        else:
+
+        def lagrangian_hessian(kind: str) -> ca.SX:
+            if kind == "exact":  # residual and dynamics curvature
+                return ca.hessian(lam_f * ca.dot(rv, rv) + ca.dot(lam_g, gv), wv)[0]
             # 2 J_r^T J_r: PSD, without the curvature of the residuals and of the dynamics
             jr = ca.jacobian(rv, wv)
-            h_lag = 2.0 * lam_f * ca.mtimes(jr.T, jr)
-            if cfg.hessian == "gauss_newton_dynamics":
-                h_lag = h_lag + ca.hessian(ca.dot(lam_g, gv), wv)[0]
+            h = 2.0 * lam_f * ca.mtimes(jr.T, jr)
+            if kind == "gauss_newton_dynamics":
+                h = h + ca.hessian(ca.dot(lam_g, gv), wv)[0]
+            return h
+
+        h_lag = lagrangian_hessian(cfg.hessian)
         hess = ca.Function(
             "nlp_hess_l",
             [wv, P, lam_f, lam_g],
@@ -231,7 +248,15 @@ class MpcProblem:
         )
         self.library: Path | None = None
         """The compiled library the solver's functions come from (``MpcConfig.compiled``)."""
-        self.solver = self._make_solver(nlp, hess)
+        self.rti: RealTimeIteration | None = None
+        """The real-time iteration (``solver = "rti_qrqp"``) for warm starts."""
+        if cfg.solver == "rti_qrqp":
+            rti_hess = hess
+            if cfg.rti_hessian not in ("same", cfg.hessian):
+                rti_h = lagrangian_hessian(cfg.rti_hessian)
+                rti_hess = ca.Function("rti_hess_l", [wv, P, lam_f, lam_g], [rti_h])
+            self.rti = self._make_rti(nlp, rti_hess)
+        self.solver = self._make_solver(nlp, hess)  # rti_qrqp: for cold starts
 
         # constant bounds; per-call parts are filled in solve()
         self.lbx = np.full(self.nx, -np.inf)
@@ -254,7 +279,7 @@ class MpcProblem:
         if c.wall_clock_budget_enabled:
             self._stop = _WallClockStop(self.nx, self.ng, self.np_, c.wall_clock_budget_s)
             opts["iteration_callback"] = self._stop
-        if c.solver == "sqp_qrqp":
+        if c.solver in ("sqp_qrqp", "rti_qrqp"):
             opts.update(
                 qpsol="qrqp",
                 qpsol_options={
@@ -286,6 +311,20 @@ class MpcProblem:
         opts.update(ipopt=ipopt, print_time=False)
         return self._build(nlp, "ipopt", opts)
 
+    def _make_rti(self, nlp: dict[str, ca.SX], hess: ca.Function) -> RealTimeIteration:
+        """The real-time iteration (its QP data function is compiled with the solver's)."""
+        c = self.cfg
+        return RealTimeIteration(
+            nlp["x"],
+            nlp["p"],
+            nlp["f"],
+            nlp["g"],
+            hess,
+            c.qp_max_iterations,
+            c.tolerance,
+            c.rti_qp_restarts,
+        )
+
     def _build(self, nlp: dict[str, ca.SX], plugin: str, opts: dict[str, Any]) -> ca.Function:
         """The solver; with ``MpcConfig.compiled`` its functions come from compiled C code."""
         solver = ca.nlpsol("mpc", plugin, nlp, opts)
@@ -294,9 +333,13 @@ class MpcProblem:
             return solver
         # the same functions the interpreted solver evaluates, generated as C (cached)
         funcs = [solver.oracle()] + [solver.get_function(n) for n in solver.get_function()]
+        if self.rti is not None:
+            funcs.append(self.rti.data_function)
         cache = Path(c.compile_cache_dir) if c.compile_cache_dir else default_cache_dir()
         lib = compiled_library(funcs, cache, c.compiler, c.compile_flags)
         self.library = lib
+        if self.rti is not None:
+            self.rti.data = ca.external(self.rti.data_function.name(), str(lib))
         opts = {**opts, "hess_lag": ca.external("nlp_hess_l", str(lib))}
         return ca.nlpsol("mpc", plugin, str(lib), opts)
 
@@ -398,6 +441,8 @@ class MpcProblem:
             "lbg": lbg,
             "ubg": ubg,
         }
+        if self.rti is not None and lam0 is not None:
+            return self._solve_rti(x0, args, lam0)
         if lam0 is not None:
             args["lam_g0"] = lam0[: self.ng]
             args["lam_x0"] = lam0[self.ng :]
@@ -420,4 +465,38 @@ class MpcProblem:
             w=w,
             lam_g=np.asarray(out["lam_g"], dtype=np.float64).ravel(),
             lam_x=np.asarray(out["lam_x"], dtype=np.float64).ravel(),
+            qp_solves=int(st.get("n_call_QP", -1)) if self.cfg.solver != "ipopt" else -1,
+        )
+
+    def _solve_rti(self, x0: FloatArray, args: dict[str, Any], lam0: FloatArray) -> MpcSolution:
+        """``solve`` by the real-time iteration: ``min(rti_iterations, max_iterations)``
+        linearisations and QPs from the warm start, each step taken in full."""
+        assert self.rti is not None
+        c = self.cfg
+        t0, c0 = time.perf_counter(), time.thread_time()
+        r = self.rti.step(
+            args["x0"],
+            args["p"],
+            (args["lbx"], args["ubx"], args["lbg"], args["ubg"]),
+            lam0[: self.ng],
+            lam0[self.ng :],
+            iterations=min(c.rti_iterations, c.max_iterations),
+            budget_s=c.wall_clock_budget_s if c.wall_clock_budget_enabled else None,
+        )
+        dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        forces, states = self.unpack(r.w, x0)
+        return MpcSolution(
+            success=r.success,
+            status=r.status,
+            iterations=r.iterations,
+            solve_time_s=dt,
+            cpu_time_s=cpu,
+            forces_n=forces,
+            states=states,
+            w=r.w,
+            lam_g=r.lam_g,
+            lam_x=r.lam_x,
+            qp_solves=r.iterations,
+            qp_iterations=r.qp_iterations,
+            qp_restarts=r.qp_restarts,
         )

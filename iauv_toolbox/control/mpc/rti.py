@@ -1,0 +1,222 @@
+"""Real-time iteration (RTI) for the MPC's NLP: a fixed number of full-step SQP iterations.
+
+The converged SQP of :mod:`.problem` iterates until the KKT conditions hold, so its work per
+control step grows with how far the warm start is from the solution (a set-point change
+takes several iterations). The real-time iteration of Diehl, Bock and Schloeder (2005), as
+acados' ``SQP_RTI``, bounds it instead: each control step linearises the NLP once at the
+shifted previous plan and solves one QP, and takes its full step. The solution is
+refined over the following steps while the system moves (the plan tracks the moving optimum;
+repeated at a fixed state the iterates converge to the NLP's solution, as SQP's do).
+
+One iteration, with ``w`` the decision vector, ``p`` the parameters and ``lambda`` the
+multipliers of the constraints ``g`` (CasADi's sign convention, ``L = f + lambda^T g``):
+
+.. math::
+
+    \\min_{\\Delta}\\; \\tfrac12 \\Delta^T H(w, \\lambda) \\Delta + \\nabla f(w)^T \\Delta
+    \\quad\\text{s.t.}\\quad
+    g_{lo} - g(w) \\le J_g(w) \\Delta \\le g_{hi} - g(w),\\;
+    w_{lo} - w \\le \\Delta \\le w_{hi} - w
+
+then ``w <- w + Delta`` and ``lambda <- lambda_QP`` (no line search). ``H`` is the Hessian
+chosen by ``MpcConfig.hessian``. The QP data (``H``, ``grad f``, ``g``, ``J_g``) come from one
+CasADi function evaluation per iteration; the QP is CasADi's ``qrqp``, warm-started with the
+shifted multipliers.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+MAX_ITER_STATUS = "Maximum_Iterations_Exceeded"
+"""Status of a step given no iteration (``MpcConfig.max_iterations = 0``), as sqpmethod's."""
+STOPPED_STATUS = "User_Requested_Stop"
+"""Status of a step stopped by the wall-clock budget, as sqpmethod's under its callback."""
+
+
+@dataclass(frozen=True)
+class RtiResult:
+    """The iterate after a real-time-iteration step.
+
+    Attributes
+    ----------
+    success : bool
+        Every QP solved (``stats()['success']`` of ``qrqp``) within the budget.
+    status : str
+        ``"Solve_Succeeded"``, the failing QP's status, or one of the module's statuses.
+    iterations : int
+        Linearisations (= QPs) done.
+    qp_iterations : int
+        Active-set iterations over all QPs.
+    qp_restarts : int
+        Restarts of a QP whose reported solution broke a bound (see ``_solve_qp``).
+    w : (nx,) decision vector after the last full step.
+    lam_g : (ng,) constraint multipliers (the last QP's).
+    lam_x : (nx,) bound multipliers (the last QP's).
+    """
+
+    success: bool
+    status: str
+    iterations: int
+    qp_iterations: int
+    qp_restarts: int
+    w: FloatArray
+    lam_g: FloatArray
+    lam_x: FloatArray
+
+
+class RealTimeIteration:
+    """QP data function and QP solver of an NLP, stepped a fixed number of times per call.
+
+    Parameters
+    ----------
+    w, p : casadi.SX
+        Decision vector and parameter symbols of the NLP.
+    f, g : casadi.SX
+        Cost (scalar) and constraints of the NLP.
+    hessian : casadi.Function
+        ``(w, p, lam_f, lam_g) -> H``, the full symmetric Hessian approximation.
+    qp_max_iterations : int
+        Iteration cap of the QP solver.
+    feasibility_tolerance : float
+        A QP result breaking a simple bound by more than this (times 1 + abs(bound)) is not
+        taken (``MpcConfig.tolerance``).
+    qp_restarts : int
+        Restarts of such a QP from its own result before it counts as failed
+        (``MpcConfig.rti_qp_restarts``).
+    data : casadi.Function, optional
+        A replacement for the QP data function with the same signature
+        (e.g. compiled, :meth:`data_function`).
+    """
+
+    def __init__(
+        self,
+        w: ca.SX,
+        p: ca.SX,
+        f: ca.SX,
+        g: ca.SX,
+        hessian: ca.Function,
+        qp_max_iterations: int,
+        feasibility_tolerance: float,
+        qp_restarts: int,
+        data: ca.Function | None = None,
+    ) -> None:
+        self.nx, self.ng = int(w.numel()), int(g.numel())
+        lam_g = ca.SX.sym("lam_g", self.ng)
+        h = hessian(w, p, 1.0, lam_g)
+        jac = ca.jacobian(g, w)
+        self.data_function = ca.Function(
+            "rti_qp_data",
+            [w, p, lam_g],
+            [h, ca.gradient(f, w), g, jac],
+            ["x", "p", "lam_g"],
+            ["h", "grad_f", "g", "jac_g"],
+        )
+        """``(w, p, lam_g) -> (H, grad f, g, J_g)``: the QP of one iteration."""
+        self.data = data if data is not None else self.data_function
+        self.qp = ca.conic(
+            "rti_qp",
+            "qrqp",
+            {"h": h.sparsity(), "a": jac.sparsity()},
+            {
+                "print_iter": False,
+                "print_header": False,
+                "print_info": False,
+                "error_on_fail": False,
+                "max_iter": qp_max_iterations,
+            },
+        )
+        self.feasibility_tolerance = feasibility_tolerance
+        self.qp_restarts = qp_restarts
+
+    def step(
+        self,
+        w0: FloatArray,
+        p: FloatArray,
+        bounds: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+        lam_g0: FloatArray | None = None,
+        lam_x0: FloatArray | None = None,
+        iterations: int = 1,
+        budget_s: float | None = None,
+    ) -> RtiResult:
+        """``iterations`` full-step SQP iterations from ``w0`` (stops at a failed QP).
+
+        Parameters
+        ----------
+        w0 : (nx,) linearisation point (the shifted previous plan, or a cold guess).
+        p : (np,) parameters.
+        bounds : (lbx, ubx, lbg, ubg) of the NLP.
+        lam_g0, lam_x0 : multipliers to linearise with and warm-start the QP (zero if None).
+        iterations : int
+            Linearisations (= QPs) to do; 0 returns ``w0`` as a failure.
+        budget_s : float, optional
+            Wall-clock budget: exceeded after an iteration, the step fails as stopped.
+        """
+        lbx, ubx, lbg, ubg = bounds
+        w = np.asarray(w0, dtype=np.float64).copy()
+        lam_g = np.zeros(self.ng) if lam_g0 is None else np.asarray(lam_g0, dtype=np.float64)
+        lam_x = np.zeros(self.nx) if lam_x0 is None else np.asarray(lam_x0, dtype=np.float64)
+        started = time.perf_counter()
+        status, success, qp_iter, done, restarts = MAX_ITER_STATUS, False, 0, 0, 0
+        for _ in range(iterations):
+            h, grad, g_dm, jac = self.data(w, p, lam_g)
+            g = np.asarray(g_dm, dtype=np.float64).ravel()
+            args: dict[str, Any] = {
+                "h": h,
+                "g": grad,
+                "a": jac,
+                "lba": lbg - g,
+                "uba": ubg - g,
+                "lbx": lbx - w,
+                "ubx": ubx - w,
+                "lam_a0": lam_g,
+                "lam_x0": lam_x,
+            }
+            out, success, status, n_iter, n_restart = self._solve_qp(args)
+            done += 1
+            qp_iter += n_iter
+            restarts += n_restart
+            if not success:
+                break
+            w = w + np.asarray(out["x"], dtype=np.float64).ravel()  # full step, no line search
+            lam_g = np.asarray(out["lam_a"], dtype=np.float64).ravel()
+            lam_x = np.asarray(out["lam_x"], dtype=np.float64).ravel()
+            if budget_s is not None and time.perf_counter() - started > budget_s:
+                status, success = STOPPED_STATUS, False
+                break
+        return RtiResult(success, status, done, qp_iter, restarts, w, lam_g, lam_x)
+
+    def _solve_qp(self, args: dict[str, Any]) -> tuple[dict[str, Any], bool, str, int, int]:
+        """One QP: ``(out, success, status, active-set iterations, restarts)``.
+
+        ``qrqp`` can report convergence with simple bounds still violated (seen on cold
+        starts: 0.56 N beyond a thruster limit after 48 iterations, with the linear
+        constraints met to 1e-13). Such a result is not taken: the same QP is restarted from
+        it (its point and active set), up to ``qp_restarts`` times, until the bounds hold to
+        ``feasibility_tolerance`` (relative to 1 + |bound|); otherwise the QP has failed.
+        """
+        lbx, ubx = args["lbx"], args["ubx"]
+        tol_lo = self.feasibility_tolerance * (1.0 + np.abs(lbx))
+        tol_hi = self.feasibility_tolerance * (1.0 + np.abs(ubx))
+        n_iter = 0
+        for restart in range(self.qp_restarts + 1):
+            out = self.qp(**args)
+            st = self.qp.stats()
+            n_iter += int(st.get("iter_count", 0))
+            if not st.get("success", False):
+                return out, False, str(st.get("return_status", "QP failed")), n_iter, restart
+            x = np.asarray(out["x"], dtype=np.float64).ravel()
+            with np.errstate(invalid="ignore"):  # inf - inf on unbounded entries
+                feasible = bool(np.all(x >= lbx - tol_lo) and np.all(x <= ubx + tol_hi))
+            if feasible:
+                return out, True, "Solve_Succeeded", n_iter, restart
+            args = {**args, "x0": out["x"], "lam_x0": out["lam_x"], "lam_a0": out["lam_a"]}
+        return out, False, "QP_Bounds_Violated", n_iter, self.qp_restarts
