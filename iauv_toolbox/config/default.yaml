@@ -1252,10 +1252,23 @@ mission:
   dock_detection:
     # |measured centre-to-target distance - seated distance| must be below this [m].
     seat_distance_tol_m: 0.02
-    # Every probe tip, placed from the measured relative pose (6-DoF) and the layout, must be
-    # within this of its seated position along the docking axis [m]; below the 1 cm a seated
-    # probe may be short (``panel.funnel_geometry.seat_axial_tolerance_m``).
-    tip_shortfall_tol_m: 0.006
+    # Every probe tip, placed from the measured relative pose (camera yaw and position, AHRS
+    # roll and pitch) and the layout, must be within this of its seated position along the
+    # docking axis, at every sample of the settle window [m]. What it must tell apart is a probe
+    # inside its funnel's bore (``panel.funnel_geometry.throat_length_m``, 25 mm) from one held
+    # outside it (on a rim or the panel face: 75 mm short or more). It cannot certify the
+    # 10 mm seat tolerance: the camera's calibration errors place a seated tip off by a constant
+    # amount (realistic profile, 12 trials: 6.4-10.2 mm in 5, each the same push after push;
+    # hard: up to about 2 cm), so a 6 mm limit called seated vehicles jammed in 5 of 12 trials.
+    # A probe in its bore comes to its stop under the compliant push (``compliant_within_m``):
+    # the cone cannot hold it (cot of its 39 deg wall angle is 1.23, above the 0.5 friction),
+    # and one sliding or levered out moves, which ``tip_motion_tol_m`` sees.
+    tip_shortfall_tol_m: 0.02
+    # Every tip's spread (max - min) over the settle window must be below this [m]. Unlike the
+    # tips' absolute placement it does not depend on the calibration (its errors are constant):
+    # a probe sliding in, or levered out by a yaw (seed 4244: a side tip 1.2 cm short at the end
+    # of a window whose mean was 5 mm), moves.
+    tip_motion_tol_m: 0.005
     # Measured lateral / vertical offset from the docking axis must be below this [m].
     lateral_tol_m: 0.03
     # The mean body velocity over the settle window (DVL-driven estimate) must be slower than

@@ -481,9 +481,10 @@ class DockingMission:
     def _seated(self, inp: MissionInputs, state: VehicleState, t: float) -> bool:
         """Probes seated, judged over the last ``settle_s``: the mean measured range is at the
         seated distance of the layout, every probe tip (from the measured relative pose) is
-        within ``tip_shortfall_tol_m`` of its seated position, the mean offsets from the
-        docking axis are small and the vehicle is at rest although it pushes. A probe jammed on
-        a rim stops short of that range; one still sliding in leaves its tip short."""
+        within ``tip_shortfall_tol_m`` of its seated position (inside its bore) and has not
+        moved by more than ``tip_motion_tol_m``, the mean offsets from the docking axis are
+        small and the vehicle is at rest although it pushes. A probe held on a rim stops far
+        short of that range; one still sliding in, or levered out, moves."""
         dd = self.m.dock_detection
         off, rel = self.measured_offset(inp), self.measured_relative_yaw(inp)
         short = self.tip_shortfalls_m(inp, state)
@@ -503,15 +504,18 @@ class DockingMission:
         # every tip within tolerance at every sample of the window, not on average: a window
         # mean hides a probe backing out at its end (seed 4244 declared DOCKED while a side
         # probe, pulled out by a slow yaw, measured 1.2 cm short; its 2 s mean was 5 mm)
-        tips_ok = all(
-            float(np.max(np.abs(s[4:-1]))) <= dd.tip_shortfall_tol_m for _, s, _ in self._window
-        )
+        tips = np.array([s[4:-1] for _, s, _ in self._window])
+        tips_ok = float(np.max(np.abs(tips))) <= dd.tip_shortfall_tol_m
+        # and no tip moves: the calibration's offsets are constant, a probe going in or out is not
+        spread = float(np.max(np.ptp(tips, axis=0)))
+        tips_ok = tips_ok and spread <= dd.tip_motion_tol_m
         lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
         seated = bool(dist_ok and tips_ok and lat_ok and v < dd.still_speed_m_s)
         # what the last judgement saw, for the jam message: which condition failed
-        worst_tip = max(float(np.max(np.abs(s[4:-1]))) for _, s, _ in self._window)
+        worst_tip = float(np.max(np.abs(tips)))
         self._seat_check = (
-            f"range {-o[0]:.3f} m, worst tip {1000 * worst_tip:+.1f} mm, "
+            f"range {-o[0]:.3f} m, worst tip {1000 * worst_tip:+.1f} mm "
+            f"(moved {1000 * spread:.1f} mm), "
             f"lateral {100 * o[1]:+.1f}/{100 * o[2]:+.1f} cm, drift {100 * v:.1f} cm/s"
         )
         if seated:

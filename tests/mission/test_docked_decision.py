@@ -69,10 +69,10 @@ def test_docked_from_fresh_detections_is_reported_as_camera() -> None:
 
 
 def test_a_probe_backing_out_at_the_end_of_the_window_blocks_docked() -> None:
-    """Seed 4244's failure: the window's mean tip shortfall is inside the 6 mm tolerance while
-    the latest measurements show a side probe 1.2 cm short (the vehicle yawed about the seated
-    centre by atan(1.2 cm / the side tip's lateral offset)). DOCKED must wait until every
-    sample of the window has every tip at its stop."""
+    """Seed 4244's failure: the window's mean tip shortfall is small while the latest
+    measurements show a side probe 1.2 cm short (the vehicle yawed about the seated centre by
+    atan(1.2 cm / the side tip's lateral offset)). DOCKED must wait: the tip moved by 1.2 cm
+    within the window, more than ``tip_motion_tol_m``."""
     cfg = load_config(None)
     m = DockingMission(cfg)
     tol = cfg.mission.dock_detection.tip_shortfall_tol_m
@@ -87,6 +87,7 @@ def test_a_probe_backing_out_at_the_end_of_the_window_blocks_docked() -> None:
         s = _seated_state(m, t)
         m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
     assert 0.2 / settle * 0.012 < tol  # the mean over the window would have passed
+    assert 0.012 > cfg.mission.dock_detection.tip_motion_tol_m
     for _ in range(int(round(0.25 / DT))):
         t += DT
         s = _seated_state(m, t, yaw_rad=yaw_short)
@@ -194,3 +195,44 @@ def test_compliance_can_be_switched_off() -> None:
     s = VehicleState(0.05, NedPose(p[0], p[1], p[2], 0.0, 0.0, 0.0))
     req = _push_request(m, 0.05, s)
     assert req.hold_yaw_rad == pytest.approx(math.radians(0.5), abs=1e-12)
+
+
+def _detection_off(state: VehicleState, t: float, dx_m: float) -> PanelDetection:
+    """A detection whose camera calibration puts the panel ``dx_m`` farther along the docking
+    axis than it is (a constant offset, as a camera mounted a few mm off or a focal length 1 %
+    off gives)."""
+    det = _detection(state, t)
+    return dataclasses.replace(det, position_body_m=det.position_body_m + np.array([dx_m, 0, 0]))
+
+
+def test_a_constant_calibration_offset_of_the_tips_does_not_block_docked() -> None:
+    """Realistic profile, 5 of 12 trials: seated vehicles whose camera placed every tip 6-10 mm
+    short, push after push (a calibration offset), were called jammed against a 6 mm limit.
+    Constant offsets inside the bore (here 9 mm) are seated; the tips do not move."""
+    m = DockingMission(load_config(None))
+    _pushing(m)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 10.0:
+        t += DT
+        s = _seated_state(m, t)
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection_off(s, t, 0.009)))
+    assert m.status.phase is Phase.DOCKED and m.status.docked_source == "camera"
+
+
+def test_a_probe_held_on_a_funnel_rim_is_not_docked() -> None:
+    """The bottom probe held on its funnel's rim, the vehicle pitched about the side tips so
+    that tip is 8 cm short (the AHRS's pitch), everything still: never DOCKED, a jam."""
+    cfg = load_config(None)
+    m = DockingMission(cfg)
+    bottom = max(cfg.vehicle.probes, key=lambda pr: pr.tip_m[2])
+    side_z = min(pr.tip_m[2] for pr in cfg.vehicle.probes)
+    pitch = math.atan2(0.08, bottom.tip_m[2] - side_z)  # nose-up: the bottom tip held back
+    _pushing(m)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 20.0:
+        t += DT
+        s = _seated_state(m, t)
+        s = VehicleState(t, NedPose(*s.pose.position, 0.0, pitch, 0.0))
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+    assert m.status.phase is not Phase.DOCKED
+    assert m.status.jams >= 1
