@@ -1269,6 +1269,13 @@ mission:
     # a probe sliding in, or levered out by a yaw (seed 4244: a side tip 1.2 cm short at the end
     # of a window whose mean was 5 mm), moves.
     tip_motion_tol_m: 0.005
+    # At every sample of the window, roll and pitch from the AHRS may place the tips at most
+    # this far apart along the docking axis [m] (:meth:`DockingMission.attitude_tip_spread_m`).
+    # The AHRS is gravity-referenced and the panel level, so unlike the camera's placement this
+    # has no calibration offset, and the 1 cm seat tolerance can be held: hard profile, seed 3001,
+    # a vehicle trimmed nose-down by its centre of buoyancy rested with its bottom probe 11-15 mm
+    # short (0.8-1.1 deg), inside the 2 cm the camera can judge, and was declared DOCKED.
+    tip_attitude_tol_m: 0.006
     # Measured lateral / vertical offset from the docking axis must be below this [m].
     lateral_tol_m: 0.03
     # The mean body velocity over the settle window (DVL-driven estimate) must be slower than

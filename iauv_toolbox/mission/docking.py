@@ -451,6 +451,15 @@ class DockingMission:
                 return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
         return wp
 
+    def attitude_tip_spread_m(self, roll_rad: float, pitch_rad: float) -> float:
+        """How far apart along the docking axis roll and pitch place the probe tips, beyond the
+        seated layout [m]: max - min over the tips of the x shift that the attitude alone gives
+        (a nose-down pitch of 1 deg puts the bottom tip, 0.65 m below the side ones, 1.1 cm
+        behind them). Seated on a level panel, roll and pitch are zero."""
+        R = rpy_to_matrix(roll_rad, pitch_rad, 0.0)
+        dx = (self._tips_body @ R.T)[:, 0] - self._tips_body[:, 0]
+        return float(np.max(dx) - np.min(dx))
+
     def tip_shortfalls_m(self, inp: MissionInputs, state: VehicleState) -> np.ndarray | None:
         """How far each probe tip is short of its seated position along the docking axis [m]
         (> 0 = short), from the measured relative pose (the camera's full 6-DoF when fresh,
@@ -481,18 +490,21 @@ class DockingMission:
     def _seated(self, inp: MissionInputs, state: VehicleState, t: float) -> bool:
         """Probes seated, judged over the last ``settle_s``: the mean measured range is at the
         seated distance of the layout, every probe tip (from the measured relative pose) is
-        within ``tip_shortfall_tol_m`` of its seated position (inside its bore) and has not
-        moved by more than ``tip_motion_tol_m``, the mean offsets from the docking axis are
+        within ``tip_shortfall_tol_m`` of its seated position (inside its bore), has not
+        moved by more than ``tip_motion_tol_m`` and is no more than ``tip_attitude_tol_m`` off
+        the others by the AHRS's roll and pitch, the mean offsets from the docking axis are
         small and the vehicle is at rest although it pushes. A probe held on a rim stops far
         short of that range; one still sliding in, or levered out, moves."""
         dd = self.m.dock_detection
         off, rel = self.measured_offset(inp), self.measured_relative_yaw(inp)
         short = self.tip_shortfalls_m(inp, state)
         camera = float(self._recent(inp.detection, inp.stamp_s, dd.max_measurement_age_s))
+        ps = state.pose
+        tilt = self.attitude_tip_spread_m(ps.roll_rad, ps.pitch_rad)
         sample = (
             None
             if off is None or rel is None or short is None
-            else np.hstack([off, rel, short, camera])
+            else np.hstack([off, rel, short, tilt, camera])
         )
         stats = self._window_mean(sample, state, t, dd.settle_s)
         if stats is None:
@@ -504,18 +516,22 @@ class DockingMission:
         # every tip within tolerance at every sample of the window, not on average: a window
         # mean hides a probe backing out at its end (seed 4244 declared DOCKED while a side
         # probe, pulled out by a slow yaw, measured 1.2 cm short; its 2 s mean was 5 mm)
-        tips = np.array([s[4:-1] for _, s, _ in self._window])
+        tips = np.array([s[4:-2] for _, s, _ in self._window])
         tips_ok = float(np.max(np.abs(tips))) <= dd.tip_shortfall_tol_m
         # and no tip moves: the calibration's offsets are constant, a probe going in or out is not
         spread = float(np.max(np.ptp(tips, axis=0)))
         tips_ok = tips_ok and spread <= dd.tip_motion_tol_m
+        # the tips' offsets from one another that roll and pitch make, from the AHRS (gravity-
+        # referenced, the panel stands level: no camera calibration in it), held to the seat
+        tilt_max = max(float(s[-2]) for _, s, _ in self._window)
+        tips_ok = tips_ok and tilt_max <= dd.tip_attitude_tol_m
         lat_ok = abs(o[1]) <= dd.lateral_tol_m and abs(o[2]) <= dd.lateral_tol_m
         seated = bool(dist_ok and tips_ok and lat_ok and v < dd.still_speed_m_s)
         # what the last judgement saw, for the jam message: which condition failed
         worst_tip = float(np.max(np.abs(tips)))
         self._seat_check = (
             f"range {-o[0]:.3f} m, worst tip {1000 * worst_tip:+.1f} mm "
-            f"(moved {1000 * spread:.1f} mm), "
+            f"(moved {1000 * spread:.1f} mm, {1000 * tilt_max:.1f} mm by attitude), "
             f"lateral {100 * o[1]:+.1f}/{100 * o[2]:+.1f} cm, drift {100 * v:.1f} cm/s"
         )
         if seated:

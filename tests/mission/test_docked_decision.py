@@ -236,3 +236,27 @@ def test_a_probe_held_on_a_funnel_rim_is_not_docked() -> None:
         m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
     assert m.status.phase is not Phase.DOCKED
     assert m.status.jams >= 1
+
+
+@pytest.mark.parametrize(("pitch_deg", "docked"), [(0.2, True), (-1.0, False)])
+def test_a_bottom_probe_held_short_by_the_trim_is_seen_in_the_ahrs_pitch(
+    pitch_deg: float, docked: bool
+) -> None:
+    """Hard profile, seed 3001: trimmed nose-down by its centre of buoyancy, the vehicle rested
+    with its bottom probe 11-15 mm short (pitch -0.8 to -1.1 deg) and the camera's tips, off by
+    their calibration, read it inside the bore: declared DOCKED, false. Pitch from the AHRS puts
+    the bottom tip 0.65 m x sin(1 deg) = 11 mm behind the side ones: not DOCKED; 0.2 deg
+    (2.3 mm) is seated."""
+    cfg = load_config(None)
+    m = DockingMission(cfg)
+    _pushing(m)
+    pitch = math.radians(pitch_deg)
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < 10.0:
+        t += DT
+        s = _seated_state(m, t)
+        s = VehicleState(t, NedPose(*s.pose.position, 0.0, pitch, 0.0))
+        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+    assert (m.status.phase is Phase.DOCKED) is docked
+    spread = m.attitude_tip_spread_m(0.0, pitch)
+    assert (spread <= cfg.mission.dock_detection.tip_attitude_tol_m) is docked
