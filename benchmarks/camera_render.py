@@ -11,10 +11,14 @@ the 2 m approach point looking at the panel):
   CPU time (less sensitive to other load on the machine).
 * ``render_pass_ms``: one OpenGL colour + depth pass and read-back alone.
 * ``water_model_ms``: the per-pixel attenuation / veiling-light model alone
-  (:func:`sim.camera.underwater_image` from a range image); ``water_in_renderer_ms``: the
-  renderer's own path from the depth buffer (transmission straight from the buffer), on
-  strips of rows in its own buffers as a frame runs it; ``water_whole_image_ms``: the same
-  passes on whole-image arrays (the path before the strips, measured in the same run).
+  (:func:`sim.camera.underwater_image` from a range image); ``water_whole_image_ms``: the
+  renderer's OpenCV water passes from the depth buffer on whole-image arrays (the path before
+  the strips).
+* ``pixel_passes_ms``: everything a frame does after the OpenGL pass (water model, noise,
+  rounding, flip) as the renderer runs it (compiled kernels of :mod:`sim.pixel_kernels` on
+  strips of rows); ``pixel_passes_opencv_ms``: the same image from the same buffers with the
+  OpenCV passes the kernels replaced (water model on strips of rows, ``cv2.scaleAdd`` noise,
+  ``cv2.convertScaleAbs``, ``cv2.flip``), measured in the same run. ``..._cpu`` by CPU time.
 * ``context_ms``: creating a renderer (OpenGL context, textures).
 * ``antialias_samples``: the offscreen multisampling in use; ``--antialias N`` overrides it
   (``--antialias 4 --plane-grid 0.01`` reproduces the settings before they were configurable).
@@ -30,6 +34,7 @@ import time
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "1")
 
+import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 import sim.camera as camera  # noqa: E402
@@ -48,11 +53,22 @@ def _time(f, n: int) -> tuple[float, float]:  # type: ignore[no-untyped-def]
     return (time.perf_counter() - t0) / n * 1e3, (time.process_time() - c0) / n * 1e3
 
 
-def _water_strips(r: CameraRenderer) -> None:
-    """The renderer's water model of its current buffers, strip by strip (as a frame)."""
-    for r0 in range(0, r.height_px, camera._STRIP_ROWS):
-        r1 = min(r.height_px, r0 + camera._STRIP_ROWS)
-        r._water_rows(r0, r1, r._img[r0:r1])
+def _opencv_passes(r: CameraRenderer) -> np.ndarray:
+    """The frame of the renderer's buffers with the OpenCV passes the compiled kernels
+    replaced (the renderer's path before them): strips of rows, noise, rounding, flip."""
+    h, w, pad = r.height_px, r.width_px, r._pad
+    i, j = r._rng.integers(0, pad, size=2)
+    noise = r._noise_up[pad - int(i) : pad - int(i) + h, j : j + w]
+    img, u8 = r._img, np.empty((h, w, 3), np.uint8)
+    std = float(r.optics.pixel_noise_std)
+    for r0 in range(0, h, camera._STRIP_ROWS):
+        r1 = min(h, r0 + camera._STRIP_ROWS)
+        den = cv2.add(r._depth[r0:r1], r._zc)
+        t = cv2.exp(cv2.divide(r._expo_num[r0:r1], cv2.merge([den, den, den])))
+        _water(r._rgb[r0:r1], t, r._tables, out=img[r0:r1])
+        cv2.scaleAdd(noise[r0:r1], std, img[r0:r1], dst=img[r0:r1])
+        cv2.convertScaleAbs(img[r0:r1], dst=u8[r0:r1])
+    return np.asarray(cv2.flip(u8, 0))
 
 
 def main() -> None:
@@ -98,9 +114,17 @@ def main() -> None:
         rgb = np.ascontiguousarray(r._rgb[::-1])
         wall, cpu = _time(lambda: underwater_image(rgb, rng, cfg.sim.optics), args.frames)
         out["water_model_ms"] = round(wall, 2)
-        wall, cpu = _time(lambda: _water_strips(r), args.frames)
-        out["water_in_renderer_ms"] = round(wall, 2)
-        out["water_in_renderer_ms_cpu"] = round(cpu, 2)
+        r._render_pass(sim.data, depth=True)
+        wall, cpu = _time(r._image_from_buffers, args.frames)
+        out["pixel_passes_ms"] = round(wall, 2)
+        out["pixel_passes_ms_cpu"] = round(cpu, 2)
+        wall, cpu = _time(lambda: _opencv_passes(r), args.frames)
+        out["pixel_passes_opencv_ms"] = round(wall, 2)
+        out["pixel_passes_opencv_ms_cpu"] = round(cpu, 2)
+        seed = r._rng.bit_generator.state
+        fast = r._image_from_buffers()
+        r._rng.bit_generator.state = seed
+        out["pixel_passes_identical"] = bool(np.array_equal(fast, _opencv_passes(r)))
         wall, cpu = _time(lambda: _water(r._rgb, r._transmission_up(), r._tables), args.frames)
         out["water_whole_image_ms"] = round(wall, 2)
         out["water_whole_image_ms_cpu"] = round(cpu, 2)

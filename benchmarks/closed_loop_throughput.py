@@ -21,7 +21,9 @@ process with one thread per library (``iauv_toolbox.runtime.campaign.WORKER_THRE
   trial set-up and evaluation). The timers themselves add about a microsecond per call.
 * ``<controller>.parts_cpu_s``: the same by this process's CPU time (``time.process_time``:
   less sensitive to other load on the machine), ``ms_per_frame_cpu`` of rendering and the
-  detector per camera frame.
+  detector per camera frame, and of the rendering's OpenGL pass alone (``rendering_gl_pass``:
+  scene update, draw, colour and depth read-back; the rest of ``rendering`` is the per-pixel
+  passes and the frame).
 * ``load_average_1min``: the machine's load when the run ended (other processes share it).
 """
 
@@ -68,6 +70,8 @@ class PartTimer:
         self.parts: dict[str, float] = dict.fromkeys(PARTS, 0.0)
         self.parts_cpu: dict[str, float] = dict.fromkeys(PARTS, 0.0)
         self._stack: list[list[float]] = []  # [start, cpu start, nested wall, nested cpu]
+        self.within: dict[str, float] = {}
+        """CPU time of functions within a part (see :meth:`wrap_within`) [s]."""
 
     def wrap(self, part: str, f: Callable[..., Any]) -> Callable[..., Any]:
         """``f`` with its own time added to ``part``."""
@@ -88,6 +92,22 @@ class PartTimer:
                 if stack:
                     stack[-1][2] += dt
                     stack[-1][3] += dc
+
+        return timed
+
+    def wrap_within(self, name: str, f: Callable[..., Any]) -> Callable[..., Any]:
+        """``f`` with its CPU time also added to ``within[name]`` (a share of the part it runs
+        in, not a part of its own: the parts' accounting is unchanged)."""
+        within, cpu = self.within, time.process_time
+        within.setdefault(name, 0.0)
+
+        @functools.wraps(f)
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            c0 = cpu()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                within[name] += cpu() - c0
 
         return timed
 
@@ -116,6 +136,8 @@ def instrument(timer: PartTimer) -> None:
     timer.patch_class("sensors", sim.sensors.SensorSuite, ("poll",))
     timer.patch_class("contacts", sim.contacts.ContactMonitor, ("update", "report"))
     timer.patch_class("rendering", sim.camera.CameraRenderer, ("render",))
+    cr = sim.camera.CameraRenderer
+    cr._render_pass = timer.wrap_within("rendering_gl_pass", cr._render_pass)  # type: ignore[method-assign]
     try:  # the simulator's own modules, once the simulator is split into them
         import sim.sensor_delivery
 
@@ -150,6 +172,8 @@ def run_controller(controller: str, trials: int, seed: int, timer: PartTimer) ->
     cfg = load_config(overrides={"control": {"backend": controller}})
     for k in timer.parts:
         timer.parts[k] = timer.parts_cpu[k] = 0.0
+    for k in timer.within:
+        timer.within[k] = 0.0
     rows = []
     t0, c0 = time.perf_counter(), time.process_time()
     for i in range(trials):
@@ -175,7 +199,8 @@ def run_controller(controller: str, trials: int, seed: int, timer: PartTimer) ->
         "cpu_time_s": round(cpu, 1),
         "parts_cpu_s": parts_cpu,
         "ms_per_frame_cpu": {
-            k: round(1e3 * parts_cpu[k] / max(frames, 1), 2) for k in ("rendering", "detector")
+            **{k: round(1e3 * parts_cpu[k] / max(frames, 1), 2) for k in ("rendering", "detector")},
+            **{k: round(1e3 * v / max(frames, 1), 2) for k, v in timer.within.items()},
         },
     }
 

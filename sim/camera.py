@@ -37,6 +37,8 @@ from iauv_toolbox.geometry.camera import (  # noqa: E402
 from iauv_toolbox.interfaces.measurements import CameraFrame  # noqa: E402
 
 from .frames import frd_to_mj, matrix_to_quat, rot_ned_to_mj  # noqa: E402
+from .pixel_kernels import SCALEADD_FUSED  # noqa: E402
+from .pixel_kernels import load as load_pixel_kernels  # noqa: E402
 from .plant import distortion_remap, intrinsics_deviate, real_camera  # noqa: E402
 
 FloatArray = NDArray[np.float64]
@@ -102,6 +104,10 @@ class _WaterTables:
         self.veil = (float(B[0]), float(B[1]), float(B[2]), 0.0)
         self.neg_veil = (-float(B[0]), -float(B[1]), -float(B[2]), 0.0)
         self.neg_beta = tuple(-float(b) for b in optics.attenuation_rgb_1_m()) + (0.0,)
+        # the same constants as OpenCV uses them on float32 images (scalars cast to float32)
+        self.lut_1d = np.ascontiguousarray(self.lut.ravel())
+        self.veil32 = np.array(self.veil[:3], dtype=np.float32)
+        self.neg_veil32 = np.array(self.neg_veil[:3], dtype=np.float32)
 
 
 def _transmission(range_m: NDArray[np.float32], w: _WaterTables) -> NDArray:
@@ -265,10 +271,10 @@ class CameraRenderer:
         sw = min(_STRIP_ROWS, cam.height_px), cam.width_px
         self._img = np.empty(hw3, dtype=np.float32)
         self._img_remap = np.empty(hw3, dtype=np.float32)
-        self._img_u8 = np.empty(hw3, dtype=np.uint8)
-        self._strip_den = np.empty(sw, dtype=np.float32)
-        self._strip_den3 = np.empty((*sw, 3), dtype=np.float32)
-        self._strip_t = np.empty((*sw, 3), dtype=np.float32)
+        self._strip_t = np.empty((sw[0], 3 * sw[1]), dtype=np.float32)
+        self._row_f32 = np.empty(3 * cam.width_px, dtype=np.float32)
+        self._img_rows = self._img.reshape(cam.height_px, 3 * cam.width_px)
+        self._kernels = load_pixel_kernels()  # compiled now, not on the first frame
         self._pad = 32
         self.reset(self._rng)
         self.frames_rendered = 0
@@ -282,6 +288,7 @@ class CameraRenderer:
             (self.height_px + self._pad, self.width_px + self._pad, 3), dtype=np.float32
         )
         self._noise_up = np.ascontiguousarray(noise[::-1])  # bottom-up, like the GL buffers
+        self._noise_rows = self._noise_up.reshape(self._noise_up.shape[0], -1)
 
     @property
     def optics(self) -> WaterOpticsConfig:
@@ -313,13 +320,18 @@ class CameraRenderer:
         c = -(f + n) / (f - n)
         d = -2.0 * f * n / (f - n)
         self._zc, self._zd = -0.5 * c - 0.5, -0.5 * d
+        self._zc32 = np.float32(self._zc)  # as cv2.add(depth, zc) casts it
         self._range_num = self._ray_up * np.float32(self._zd)  # range = ray zd / (depth + zc)
         self._tables = _WaterTables(o)
+        # the veiling light per channel repeated along an image row (rows of 3 W values)
+        self._veil_row = np.tile(self._tables.veil32, self.width_px)
+        self._neg_veil_row = np.tile(self._tables.neg_veil32, self.width_px)
         # exponent of the transmission per channel: -beta_c r = (-beta_c ray zd) / (depth + zc)
         self._expo_num = np.asarray(
             cv2.multiply(cv2.merge([self._range_num] * 3), self._tables.neg_beta),
             dtype=np.float32,
         )
+        self._expo_rows = self._expo_num.reshape(self.height_px, -1)
         F = mujoco.mjtRndFlag
         self._scene.flags[F.mjRND_SHADOW] = o.shadows
         self._scene.flags[F.mjRND_REFLECTION] = False
@@ -403,31 +415,58 @@ class CameraRenderer:
         """The camera image (H, W, 3) RGB uint8 for the current state of ``data``.
 
         The per-pixel passes (water model, noise, rounding) run on strips of rows that stay
-        in the cache, in the renderer's own buffers, on the buffers as read (rows bottom-up);
-        the 8-bit result is flipped once into the returned (new) array. The passes and their
-        float32 arithmetic are those of :func:`underwater_image` / ``_water``.
+        in the cache, on the buffers as read (rows bottom-up), as the compiled kernels of
+        :mod:`sim.pixel_kernels`, which write the 8-bit result straight into the returned
+        (new) array, rows top-down. Their float32 arithmetic is that of the OpenCV passes of
+        :func:`underwater_image` / ``_water`` and ``cv2.scaleAdd`` / ``cv2.convertScaleAbs``,
+        bit for bit.
         """
+        self._render_pass(data, depth=self._optics.model == "beer_lambert")
+        self.frames_rendered += 1
+        return self._image_from_buffers()
+
+    def _image_from_buffers(self) -> NDArray[np.uint8]:
+        """The per-pixel passes of :meth:`render_image` on the buffers of the last pass (a new
+        noise crop is drawn)."""
         o = self._optics
         water = o.model == "beer_lambert"
-        self._render_pass(data, depth=water)
-        noise = None
-        if o.pixel_noise_std > 0.0:
-            i, j = self._rng.integers(0, self._pad, size=2)
+        h, w = self.height_px, self.width_px
+        w3 = 3 * w
+        has_noise = o.pixel_noise_std > 0.0
+        bank_row, bank_col3 = self._pad, 0  # no noise: any crop of the bank (unused)
+        if has_noise:
+            i, j = (int(v) for v in self._rng.integers(0, self._pad, size=2))
             # rows pad - i ... of the flipped bank are rows i ... of the top-down one
-            k = self._pad - int(i)
-            noise = self._noise_up[k : k + self.height_px, j : j + self.width_px]
-        std = float(o.pixel_noise_std)
-        fused = self._remap is None  # a remap needs the whole image before the noise
-        for r0 in range(0, self.height_px, _STRIP_ROWS):
-            r1 = min(self.height_px, r0 + _STRIP_ROWS)
-            img = self._img[r0:r1]
-            if water:
-                self._water_rows(r0, r1, img)
+            bank_row, bank_col3 = self._pad - i, 3 * j
+        std = np.float32(o.pixel_noise_std)
+        kern, tb, bank = self._kernels, self._tables, self._noise_rows
+        fused = SCALEADD_FUSED
+        rgb = self._rgb.reshape(h, w3)
+        out = np.empty((h, w, 3), dtype=np.uint8)  # the frame's own image (consumers keep it)
+        out_rows = out.reshape(h, w3)
+        resample = self._remap is not None  # a remap needs the whole image before the noise
+        for r0 in range(0, h, _STRIP_ROWS):
+            r1 = min(h, r0 + _STRIP_ROWS)
+            t = self._strip_t[: r1 - r0]
+            if water:  # t = exp(-beta_c r), -beta_c r = (-beta_c ray zd) / (depth + zc)
+                kern["exponent_rows"](
+                    self._depth[r0:r1], self._zc32, self._expo_rows[r0:r1], self._row_f32, t
+                )
+                cv2.exp(t, dst=t)
+            if not resample:
+                kern["shade_rows"](
+                    rgb[r0:r1], t, tb.lut_1d, self._neg_veil_row, self._veil_row, water,
+                    bank, bank_row + r0, bank_col3, std, has_noise, fused, self._row_f32,
+                    out_rows, r0,
+                )  # fmt: skip
+            elif water:
+                kern["water_rows"](
+                    rgb[r0:r1], t, tb.lut_1d, self._neg_veil_row, self._veil_row,
+                    self._img_rows[r0:r1],
+                )  # fmt: skip
             else:
-                np.copyto(img, self._rgb[r0:r1], casting="unsafe")
-            if fused:
-                self._finish_rows(r0, r1, img, noise, std)
-        if not fused:  # the real camera's intrinsics (sim.plant.camera)
+                np.copyto(self._img_rows[r0:r1], rgb[r0:r1], casting="unsafe")
+        if resample:  # the real camera's intrinsics (sim.plant.camera)
             assert self._remap is not None
             full = cv2.remap(
                 self._img,
@@ -436,34 +475,14 @@ class CameraRenderer:
                 cv2.INTER_LINEAR,
                 dst=self._img_remap,
                 borderMode=cv2.BORDER_REPLICATE,
-            )
-            for r0 in range(0, self.height_px, _STRIP_ROWS):
-                r1 = min(self.height_px, r0 + _STRIP_ROWS)
-                self._finish_rows(r0, r1, full[r0:r1], noise, std)
-        self.frames_rendered += 1
-        out = np.empty_like(self._img_u8)  # the frame's own image (consumers keep frames)
-        cv2.flip(self._img_u8, 0, dst=out)  # rows top-down
+            ).reshape(h, w3)
+            for r0 in range(0, h, _STRIP_ROWS):
+                r1 = min(h, r0 + _STRIP_ROWS)
+                kern["finish_rows"](
+                    full[r0:r1], bank, bank_row + r0, bank_col3, std, has_noise, fused,
+                    out_rows, r0,
+                )  # fmt: skip
         return out
-
-    def _water_rows(self, r0: int, r1: int, out: NDArray) -> None:
-        """The water model of buffer rows ``r0:r1`` into ``out`` (float32, in place)."""
-        n = r1 - r0
-        den, den3, t = self._strip_den[:n], self._strip_den3[:n], self._strip_t[:n]
-        # exp(-beta_c r) with -beta_c r = (-beta_c ray zd) / (depth + zc)
-        cv2.add(self._depth[r0:r1], self._zc, dst=den)
-        cv2.merge([den, den, den], dst=den3)
-        cv2.divide(self._expo_num[r0:r1], den3, dst=t)
-        cv2.exp(t, dst=t)
-        _water(self._rgb[r0:r1], t, self._tables, out=out)
-
-    def _finish_rows(
-        self, r0: int, r1: int, img: NDArray, noise: NDArray | None, std: float
-    ) -> None:
-        """Sensor noise on ``img`` (rows ``r0:r1``, in place), then round and saturate into
-        the 8-bit buffer."""
-        if noise is not None:
-            cv2.scaleAdd(noise[r0:r1], std, img, dst=img)
-        cv2.convertScaleAbs(img, dst=self._img_u8[r0:r1])
 
     def render(self, data: mujoco.MjData, stamp_s: float) -> CameraFrame:
         """A :class:`CameraFrame` of the current state, stamped ``stamp_s`` [s]."""

@@ -158,19 +158,27 @@ class ContactMonitor:
         self._hull_now = False
         self._in_funnel = [False] * len(self.cfg.vehicle.probes)
         self._stamp_s = 0.0
-        self._probe_states: tuple[ProbeState, ...] = ()
+        self._probe_states: tuple[ProbeState, ...] | None = ()
+        self._pose_at_update: tuple[FloatArray, FloatArray] = (np.zeros(3), np.eye(3).ravel())
         self._have_update = False
 
     # ---------------------------------------------------------------------------------------
 
     def tip_positions_mj(self, data: mujoco.MjData) -> FloatArray:
         """Probe tip positions in MuJoCo world coordinates, (n_probes, 3) [m]."""
-        R = data.xmat[self._body].reshape(3, 3)
-        return np.asarray(data.xpos[self._body] + self._tips_body_mj @ R.T, dtype=np.float64)
+        return self._tips_mj(data.xpos[self._body], data.xmat[self._body])
+
+    def _tips_mj(self, xpos: FloatArray, xmat: FloatArray) -> FloatArray:
+        R = xmat.reshape(3, 3)
+        return np.asarray(xpos + self._tips_body_mj @ R.T, dtype=np.float64)
 
     def _probe_states_now(self, data: mujoco.MjData) -> tuple[ProbeState, ...]:
+        return self._probe_states_at(data.xpos[self._body], data.xmat[self._body])
+
+    def _probe_states_at(self, xpos: FloatArray, xmat: FloatArray) -> tuple[ProbeState, ...]:
+        """The probe states with the vehicle body at ``xpos``, ``xmat`` (MuJoCo world)."""
         g = self.cfg.panel.funnel_geometry
-        tips = self.tip_positions_mj(data)
+        tips = self._tips_mj(xpos, xmat)
         out = []
         for i, (pr, fu) in enumerate(
             zip(self.cfg.vehicle.probes, self.cfg.panel.funnels, strict=True)
@@ -232,7 +240,9 @@ class ContactMonitor:
         self._hull_now = hull_now
         self._in_funnel = in_funnel
         self._stamp_s = float(t_s)
-        self._probe_states = self._probe_states_now(data)
+        # the probe states of this update, computed when a report without data asks for them
+        self._probe_states = None
+        self._pose_at_update = (data.xpos[self._body].copy(), data.xmat[self._body].copy())
         self._have_update = True
 
     def _log_event(
@@ -257,11 +267,14 @@ class ContactMonitor:
 
     def report(self, data: mujoco.MjData | None = None) -> ContactReport:
         """The current contact state (probe seats recomputed from ``data`` if given)."""
-        states = self._probe_states
         if data is not None or not self._have_update:
             if data is None:
                 raise RuntimeError("ContactMonitor.report() before any update() needs data")
             states = self._probe_states_now(data)
+        else:
+            if self._probe_states is None:
+                self._probe_states = self._probe_states_at(*self._pose_at_update)
+            states = self._probe_states
         return ContactReport(
             stamp_s=self._stamp_s,
             probes=states,

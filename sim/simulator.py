@@ -148,6 +148,7 @@ class Simulator:
         self._camera = CameraView(self.model, self.data, self.cfg, self.plant.camera)
         self._current_override: FloatArray | None = None
         self._contacts = ContactMonitor(self.model, self.cfg)
+        self._report_cache: tuple[tuple[int, bytes], ContactReport] | None = None
         self.rejected_commands = 0
         """Commands refused by :meth:`command` (wrong type or length)."""
         self._closed = False
@@ -192,6 +193,7 @@ class Simulator:
             self.cfg, SensorSuite(self.cfg, np.random.default_rng(s_sensors), plant=self.plant)
         )
         self._contacts.reset()
+        self._report_cache = None
         self._on_tick()  # readings (and the first frame) at t = 0
 
     def command(self, cmd: ThrusterCommand) -> None:
@@ -334,9 +336,18 @@ class Simulator:
         return self._camera.render(self.clock_s())
 
     def contact_report(self) -> ContactReport:
-        """The contact monitor's report (seated probes, hull collisions, event log)."""
+        """The contact monitor's report (seated probes, hull collisions, event log).
+
+        Asked again for the same state (no tick, reset or change of ``data.qpos`` since; a
+        trial asks twice per control cycle) it returns the same report without recomputing it.
+        """
+        key = (self._physics.step, self.data.qpos.tobytes())
+        if self._report_cache is not None and self._report_cache[0] == key:
+            return self._report_cache[1]
         mujoco.mj_kinematics(self.model, self.data)  # probe tips of the current state
-        return self._contacts.report(self.data)
+        rep = self._contacts.report(self.data)
+        self._report_cache = (key, rep)
+        return rep
 
     # ---------------------------------------------------------------------------- internals
     @property
@@ -363,6 +374,7 @@ class Simulator:
         """Sensors, contacts and camera at a tick boundary (the physics state of now)."""
         t = self.clock_s()
         ph = self._physics
+        self._report_cache = None  # the monitor may learn of new contacts
         p, R, nu = ph.state_floats()
         self._delivery.on_tick(t, p, R, nu)
         # the monitor only has work while collision detection runs (and once after, to clear)
