@@ -21,7 +21,8 @@ Prints one JSON object:
   width: 0.216 m on the default 0.32 x 0.24 m target), detected with ``cv2.aruco.ArucoDetector`` and its corners solved with IPPE + LM;
 * ``*_by_range``: mean position error per distance for both.
 
-Run: ``python benchmarks/detector.py`` (``--repeat N``, ``--quick``).
+Run: ``python benchmarks/detector.py`` (``--repeat N``, ``--quick``, ``--perception JSON`` to
+override perception settings, e.g. ``'{"guided": {"enabled": false}}'``).
 """
 
 from __future__ import annotations
@@ -140,9 +141,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5, help="timings per frame (best kept)")
     ap.add_argument("--quick", action="store_true", help="fewer poses")
+    ap.add_argument(
+        "--perception", default="", help="JSON overrides of the perception configuration"
+    )
     args = ap.parse_args()
 
-    cfg = load_config()
+    ov: dict[str, Any] = {"perception": json.loads(args.perception)} if args.perception else {}
+    cfg = load_config(overrides=ov or None)
     timing_poses = _poses(cfg, [1.0, 2.0, 3.0, 4.0], [-20.0, 0.0, 20.0])
     acc_poses = _poses(cfg, [2.0], [-30.0, -15.0, 0.0, 15.0, 30.0])
     range_poses = _poses(cfg, [1.0, 3.0, 4.0], [-15.0, 0.0, 15.0])
@@ -151,6 +156,7 @@ def main() -> None:
 
     det = PanelDetector.from_config(cfg)
     out: dict[str, Any] = {
+        "perception_overrides": ov.get("perception", {}),
         "opencv": cv2.__version__,
         "opencv_threads": cv2.getNumThreads(),
         "hamming_search": "numba" if hamming.load() is hamming.knn2_compiled else "opencv",
@@ -161,7 +167,9 @@ def main() -> None:
         c = (
             cfg
             if w == 640
-            else load_config(overrides={"vehicle": {"camera": {"width_px": w, "height_px": h}}})
+            else load_config(
+                overrides={**ov, "vehicle": {"camera": {"width_px": w, "height_px": h}}}
+            )
         )
         frames = _render(c, timing_poses)
         cold = [lambda f=f: det.detect_in_camera(f[0].image, f[0].K) for f in frames]

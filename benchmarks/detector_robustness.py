@@ -10,8 +10,14 @@ Prints one JSON object: per condition and range band the detection rate, the pos
 as a percentage of the range (mean, max), the orientation error [deg] (mean, max) and the
 fraction of frames found within 2 % of the range; for the negatives the false-positive rate.
 
+``every_frame_within_2pct_1_3m`` answers the issue's "every frame within 3 m" per condition
+(all 1-3 m frames found within 2 % of the range); ``recovered`` counts the frames found only by
+the second looks after a weak first match (blurred template views, guided matching).
+
 Run: ``python benchmarks/detector_robustness.py`` (``--scenes N``, ``--negatives N``,
-``--seed S``).
+``--seed S``, ``--perception JSON`` to override perception settings, e.g.
+``'{"blur_views": {"enabled": false}, "guided": {"enabled": false}}'`` for the detector
+without its second looks).
 """
 
 from __future__ import annotations
@@ -49,16 +55,25 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=16, help="scenes per condition and band")
     ap.add_argument("--negatives", type=int, default=60, help="negative scenes")
     ap.add_argument("--seed", type=int, default=0, help="base seed")
+    ap.add_argument(
+        "--perception", default="", help="JSON overrides of the perception configuration"
+    )
     args = ap.parse_args()
     cv2.setNumThreads(1)
 
-    cfg = load_config()
+    overrides = json.loads(args.perception) if args.perception else {}
+    cfg = load_config(overrides={"perception": overrides} if overrides else None)
     cam, tgt = cfg.vehicle.camera, cfg.panel.target
     size = (cam.width_px, cam.height_px)
     K = camera_matrix(cam.hfov_deg, *size)
     tpl = read_image(resolve_template_path(tgt.template_file), cfg.perception.max_image_pixels)
     det = PanelDetector.from_config(cfg)
-    out: dict[str, Any] = {"opencv": cv2.__version__, "seed": args.seed, "conditions": {}}
+    out: dict[str, Any] = {
+        "opencv": cv2.__version__,
+        "seed": args.seed,
+        "perception_overrides": overrides,
+        "conditions": {},
+    }
     t_cpu = 0.0
     n_det_calls = 0
     for ci, name in enumerate(CONDITION_NAMES):
@@ -90,6 +105,13 @@ def main() -> None:
                 "frames": n,
             }
         out["conditions"][name] = res
+    out["every_frame_within_2pct_1_3m"] = {
+        name: r["1-3m"]["within_2pct_rate"] == 1.0 for name, r in out["conditions"].items()
+    }
+    out["recovered"] = {
+        "blur_views": det.blur_view_detections,
+        "guided": det.guided_detections,
+    }
     fp = 0
     for i in range(args.negatives):
         rng = np.random.default_rng([args.seed, 1000, i])

@@ -708,6 +708,29 @@ perception:
     ransac_seed: 0
     # RANSAC confidence [-].
     ransac_confidence: 0.995
+  # Second match against motion-blurred views of the template.
+  blur_views:
+    # Try the blurred-views match.
+    enabled: false
+    # Blur length applied to each template scale [px of that scale].
+    length_px: 9.0
+    # Blur directions, evenly spread over 180 deg [-].
+    directions: 4
+  # Guided matching from a weak homography.
+  guided:
+    # Try guided matching after a weak first fit.
+    enabled: false
+    # Inliers the weak homography needs to be used as a guide [-].
+    min_seed_inliers: 6
+    # An image keypoint is paired with template keypoints projected at most this far [px].
+    radius_px: 8.0
+    # Largest Hamming distance of a guided pair [bits of 256].
+    max_distance: 48
+    # Template scales between the guided target width / window and width x window are
+    # used [-].
+    scale_window: 2.0
+    # Guided matching and refit rounds (each from the last fit) [-].
+    rounds: 2
   # Zoomed second pass for far targets.
   zoom:
     # Try the zoomed second pass.

@@ -91,6 +91,54 @@ class MatchingConfig(StrictModel):
     """RANSAC confidence [-]."""
 
 
+class BlurViewsConfig(StrictModel):
+    """Second match against motion-blurred views of the template: when the full-image search
+    finds too few homography inliers (and the zoomed second look, when tried, failed too), the
+    image's descriptors (already computed) are matched again against the template's features
+    plus those of its views blurred by a linear kernel in several directions (a camera moving
+    during the exposure smears the fine texture the sharp template's descriptors encode).
+    Costs one more descriptor search (~5x the template's descriptors) on the frames the first
+    search failed, none on the others.
+
+    Off by default, with ``guided``: together they find 81 % instead of 44 % of synthetic
+    1-3 m frames with a quarter of the target hidden and 5-9 px of blur, 31 % instead of 19 %
+    under every condition at once, 0 false positives in 260 seabed scenes
+    (``benchmarks/detector_robustness.py``); but a frame without the target, every frame of a
+    search, costs about twice as much (median 8.4 -> 17.9 ms on one thread), and beyond 3 m
+    some recovered frames are 2-3.4 % of the range off, which the mission's mapping at long
+    range has not been measured with."""
+
+    enabled: bool = False
+    """Try the blurred-views match."""
+    length_px: float = Field(9.0, gt=1.0, le=31.0)
+    """Blur length applied to each template scale [px of that scale]."""
+    directions: int = Field(4, ge=1, le=16)
+    """Blur directions, evenly spread over 180 deg [-]."""
+
+
+class GuidedMatchingConfig(StrictModel):
+    """Guided matching: when the full-image matches give only a weak homography, the template
+    keypoints it projects into the image are paired with the image keypoints near them whose
+    descriptors are close (no ratio test, a geometric gate instead) and the homography is fit
+    again on those pairs. It recovers the targets whose true matches the ratio test mostly
+    rejected (blur, occlusion, haze); on clutter the rough fit predicts nothing that matches.
+    Off by default (see ``blur_views``)."""
+
+    enabled: bool = False
+    """Try guided matching after a weak first fit."""
+    min_seed_inliers: int = Field(6, ge=4)
+    """Inliers the weak homography needs to be used as a guide [-]."""
+    radius_px: float = Field(8.0, gt=0.0)
+    """An image keypoint is paired with template keypoints projected at most this far [px]."""
+    max_distance: int = Field(48, ge=0, le=256)
+    """Largest Hamming distance of a guided pair [bits of 256]."""
+    scale_window: float = Field(2.0, gt=1.0, le=8.0)
+    """Template scales between the guided target width / window and width x window are
+    used [-]."""
+    rounds: int = Field(2, ge=1, le=5)
+    """Guided matching and refit rounds (each from the last fit) [-]."""
+
+
 class ZoomConfig(StrictModel):
     """Second look at a small, far target: when the full image gives a homography with too few
     inliers, the region it points at is cut out, enlarged and matched again."""
@@ -265,6 +313,10 @@ class PerceptionConfig(StrictModel):
     """Template feature pyramid."""
     matching: MatchingConfig = MatchingConfig()
     """Matching and homography."""
+    blur_views: BlurViewsConfig = BlurViewsConfig()
+    """Second match against motion-blurred views of the template."""
+    guided: GuidedMatchingConfig = GuidedMatchingConfig()
+    """Guided matching from a weak homography."""
     zoom: ZoomConfig = ZoomConfig()
     """Zoomed second pass for far targets."""
     tracking: TrackingConfig = TrackingConfig()

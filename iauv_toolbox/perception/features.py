@@ -3,7 +3,9 @@
 ``match_features`` extracts ORB keypoints and descriptors of a grey image (or a region of
 it), matches them k = 2 against the template's multi-scale descriptors (Hamming distance) and
 keeps the matches that pass Lowe's ratio test, as 3-D (panel frame) <-> 2-D (image pixel)
-correspondences.
+correspondences. ``image_features`` and ``match_descriptors`` are its two halves, so that one
+image's descriptors can be matched again (against the blurred template views) without
+extracting them twice.
 """
 
 from __future__ import annotations
@@ -114,6 +116,69 @@ def ratio_test_arrays(
     return q[ok].astype(np.int64), a[ok, 0]
 
 
+def image_features(
+    gray: NDArray[np.uint8],
+    orb: cv2.ORB,
+    scale: float = 1.0,
+    offset_px: tuple[float, float] = (0.0, 0.0),
+) -> tuple[FloatArray, NDArray[np.uint8] | None]:
+    """ORB keypoints (image pixels) and descriptors of ``gray``.
+
+    Parameters
+    ----------
+    gray : (h, w) uint8 image, or a region of the image enlarged by ``scale`` whose top-left
+        pixel is at ``offset_px`` in the image; returned pixels are image pixels.
+    orb : the ORB extractor.
+
+    Returns
+    -------
+    ``(keypoints (K, 2) [px], descriptors (K, 32) uint8 or None)``.
+    """
+    kps, desc = orb.detectAndCompute(gray, None)
+    uv_all = np.asarray(cv2.KeyPoint.convert(kps), dtype=np.float64).reshape(-1, 2)
+    # region pixel -> image pixel (pixel centres at integers)
+    uv_all = (uv_all + 0.5) / scale - 0.5 + np.asarray(offset_px)
+    return uv_all, (None if desc is None else np.asarray(desc, np.uint8))
+
+
+def match_descriptors(
+    uv_all: FloatArray,
+    desc: NDArray[np.uint8] | None,
+    knn: Knn2,
+    template: PanelTemplate,
+    cfg: MatchingConfig,
+    subset: NDArray[np.int64] | None = None,
+    train: NDArray[np.uint8] | None = None,
+) -> FeatureMatches:
+    """Ratio-tested matches of image keypoints ``uv_all`` (descriptors ``desc``) to the
+    template; see :func:`match_features` for the parameters."""
+    empty = np.zeros((0, 2))
+    if desc is None or len(uv_all) < 2:
+        return FeatureMatches(uv_all, empty, np.zeros((0, 3)), empty)
+    if subset is None:
+        train_d, points = template.descriptors, template.points_panel_m
+    else:
+        train_d = train if train is not None else template.descriptors[subset]
+        points = template.points_panel_m[subset]
+    dist, nn = knn(desc, train_d)
+    q_idx, t_idx = ratio_test_arrays(
+        dist,
+        nn,
+        points,
+        cfg.ratio,
+        cfg.same_place_tol_m,
+        cfg.same_place_max_distance,
+    )
+    if subset is not None:
+        t_idx = subset[t_idx]
+    return FeatureMatches(
+        keypoints_px=uv_all,
+        uv_px=uv_all[q_idx].reshape(-1, 2),
+        points_panel_m=template.points_panel_m[t_idx].reshape(-1, 3),
+        template_px=template.points_px[t_idx].reshape(-1, 2),
+    )
+
+
 def match_features(
     gray: NDArray[np.uint8],
     orb: cv2.ORB,
@@ -142,32 +207,5 @@ def match_features(
     -------
     The keypoints and matches (none when the image has no descriptors).
     """
-    kps, desc = orb.detectAndCompute(gray, None)
-    uv_all = np.asarray(cv2.KeyPoint.convert(kps), dtype=np.float64).reshape(-1, 2)
-    # region pixel -> image pixel (pixel centres at integers)
-    uv_all = (uv_all + 0.5) / scale - 0.5 + np.asarray(offset_px)
-    empty = np.zeros((0, 2))
-    if desc is None or len(kps) < 2:
-        return FeatureMatches(uv_all, empty, np.zeros((0, 3)), empty)
-    if subset is None:
-        train_d, points = template.descriptors, template.points_panel_m
-    else:
-        train_d = train if train is not None else template.descriptors[subset]
-        points = template.points_panel_m[subset]
-    dist, nn = knn(np.asarray(desc, np.uint8), train_d)
-    q_idx, t_idx = ratio_test_arrays(
-        dist,
-        nn,
-        points,
-        cfg.ratio,
-        cfg.same_place_tol_m,
-        cfg.same_place_max_distance,
-    )
-    if subset is not None:
-        t_idx = subset[t_idx]
-    return FeatureMatches(
-        keypoints_px=uv_all,
-        uv_px=uv_all[q_idx].reshape(-1, 2),
-        points_panel_m=template.points_panel_m[t_idx].reshape(-1, 3),
-        template_px=template.points_px[t_idx].reshape(-1, 2),
-    )
+    uv_all, desc = image_features(gray, orb, scale, offset_px)
+    return match_descriptors(uv_all, desc, knn, template, cfg, subset, train)

@@ -8,7 +8,11 @@ Pipeline for one image (each stage in a module of its own)
    paper's detection requirement).
 3. :mod:`.homography`: RANSAC homography panel plane (metres) -> image; inlier count and
    ratio. :mod:`.tracking`: the region of the last detection searched first, and a zoomed
-   second look at a far target whose first fit is weak.
+   second look at a far target whose first fit is weak. When that fails too (a blurred,
+   occluded or hazy target, not a small one), the full image's descriptors are matched again
+   against the template plus its motion-blurred views (:func:`.template.with_blurred_views`,
+   ``blur_views``), and then, from the best weak homography, by guided matching
+   (:mod:`.guided`, ``guided``). Frames that the first search finds never pay for these.
 4. :mod:`.homography`: degeneracy checks: finite, condition number, the projected target a
    convex quad with the template's winding, a minimum projected area, the inliers spread over
    a minimum part of the target.
@@ -45,11 +49,18 @@ from ..interfaces.detection import PanelDetection
 from ..interfaces.measurements import CameraFrame
 from . import pose as pz
 from .debug import DetectionDebug, draw_debug
-from .features import match_features, ratio_test
+from .features import image_features, match_descriptors, ratio_test
+from .guided import guided_matches
 from .hamming import load as load_knn2
-from .homography import degeneracy_reason, enough_inliers, fit_homography, target_quad_px
+from .homography import (
+    corners_in_front,
+    degeneracy_reason,
+    enough_inliers,
+    fit_homography,
+    target_quad_px,
+)
 from .refine import EccRefiner, FeatureSupport
-from .template import PanelTemplate, load_template, make_orb, to_gray
+from .template import PanelTemplate, load_template, make_orb, to_gray, with_blurred_views
 from .tracking import TemplateSubsets, prior_region, quad_width_px, scales_near, zoom_regions
 
 __all__ = [
@@ -61,6 +72,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: a matching stage's result: (H, panel points (N, 3), image points (N, 2), inlier mask) or why
+#: it failed
+_Stage = tuple[FloatArray, FloatArray, FloatArray, NDArray[np.bool_]] | str
 
 
 @dataclass(frozen=True)
@@ -139,6 +153,16 @@ class PanelDetector:
         self.tracked_detections = 0
         """Frames detected by the tracked search."""
         self._refiner = EccRefiner(cfg.refinement, template)
+        b = cfg.blur_views
+        self._blurred: PanelTemplate | None = (  # built now, not on a frame that needs it
+            with_blurred_views(template, cfg, b.length_px, b.directions) if b.enabled else None
+        )
+        self._features: tuple[FloatArray, NDArray[np.uint8] | None] | None = None
+        self._last_reject = ""
+        self.blur_view_detections = 0
+        """Frames whose homography came from the blurred-views match."""
+        self.guided_detections = 0
+        """Frames whose homography came from guided matching."""
 
     @classmethod
     def from_config(cls, cfg: Config) -> PanelDetector:
@@ -258,6 +282,7 @@ class PanelDetector:
     def _reject(self, reason: str, key: str) -> None:
         self.last_debug.reason = reason
         self.rejections[key] += 1
+        self._last_reject = key
 
     def _detect(
         self,
@@ -282,6 +307,8 @@ class PanelDetector:
             stage = self._match(region, self._track_orb, dbg, 1.0, (x0, y0), scales=scales)
         else:
             stage = self._match(gray, self._orb, dbg)
+            if isinstance(stage, str):
+                stage = self._recover(stage, size, dbg)
         if isinstance(stage, str):
             return None
         H, obj, uv, inl = stage
@@ -289,7 +316,14 @@ class PanelDetector:
         if not enough_inliers(n_in, len(uv), m):
             # a far target: look again at the region the weak homography points at
             first = (dbg.matched_image_px, dbg.matched_template_px, dbg.inlier_mask)
+            full_image = self._features
             zoomed = self._zoom(gray, H, uv[inl], dbg) if cfg.zoom.enabled else None
+            if zoomed is None and prior is None:
+                # a blurred, occluded or hazy target: the full image's features again
+                self._features = full_image
+                recovered = self._recover(stage, size, dbg)
+                if not isinstance(recovered, str) and self._good(recovered):
+                    zoomed = recovered
             if zoomed is None:
                 dbg.matched_image_px, dbg.matched_template_px, dbg.inlier_mask = first
                 self._reject(
@@ -412,19 +446,25 @@ class PanelDetector:
         restricts the template to those scales. Returns
         ``(H, obj (N, 3), uv (N, 2), inlier mask)`` or the reason it failed.
         """
-        m = self.cfg.matching
         train, subset = self._subsets.get(scales) if scales is not None else (None, None)
-        fm = match_features(
-            gray,
-            orb,
-            self._knn,
-            self.template if template is None else template,
-            m,
-            scale,
-            offset_px,
-            subset,
-            train,
+        self._features = image_features(gray, orb, scale, offset_px)
+        return self._fit(
+            self.template if template is None else template, dbg, record, subset, train
         )
+
+    def _fit(
+        self,
+        template: PanelTemplate,
+        dbg: DetectionDebug,
+        record: bool = True,
+        subset: NDArray[np.int64] | None = None,
+        train: NDArray[np.uint8] | None = None,
+    ) -> _Stage:
+        """Matches of the last extracted features to ``template`` and their robust homography
+        (stages 2-3); see :meth:`_match`."""
+        m = self.cfg.matching
+        assert self._features is not None
+        fm = match_descriptors(*self._features, self._knn, template, m, subset, train)
         if record:
             dbg.n_keypoints = fm.n_keypoints
             dbg.image_keypoints_px = fm.keypoints_px
@@ -449,6 +489,77 @@ class PanelDetector:
         dbg.inlier_mask = inl
         return H, obj, uv, inl
 
+    def _good(self, stage: _Stage) -> bool:
+        """A matching stage with enough homography inliers."""
+        return not isinstance(stage, str) and enough_inliers(
+            int(stage[3].sum()), len(stage[2]), self.cfg.matching
+        )
+
+    def _recover(self, stage: _Stage, size: tuple[int, int], dbg: DetectionDebug) -> _Stage:
+        """After a weak full-image match: the same features against the blurred template views,
+        then guided matching from the best rough homography. Returns the first good stage, or
+        ``stage`` unchanged."""
+        cfg = self.cfg
+        tried = [stage]
+        out: _Stage = "not recovered"
+        if cfg.blur_views.enabled:
+            out = self._match_blurred(dbg)
+            tried.append(out)
+            if self._good(out):
+                self.blur_view_detections += 1
+        if not self._good(out) and cfg.guided.enabled:
+            seeds = [t for t in tried if not isinstance(t, str)]
+            if seeds:
+                best = max(seeds, key=lambda t: int(t[3].sum()))
+                if int(best[3].sum()) >= cfg.guided.min_seed_inliers:
+                    out = self._guided(best[0], size, dbg)
+                    self.guided_detections += self._good(out)
+        if not self._good(out):
+            return stage
+        if isinstance(stage, str) and dbg.reason is not None:
+            self.rejections[self._last_reject] -= 1  # not a rejection after all
+            dbg.reason = None
+        return out
+
+    def _guided(self, H: FloatArray, size: tuple[int, int], dbg: DetectionDebug) -> _Stage:
+        """Guided matching (:mod:`.guided`) of the last full-image features from the rough
+        homography ``H``, then a robust refit, ``guided.rounds`` times."""
+        g, m = self.cfg.guided, self.cfg.matching
+        assert self._features is not None
+        uv_all, desc = self._features
+        if desc is None:
+            return "no features"
+        tpl = self._blurred if self._blurred is not None else self.template
+        for _ in range(g.rounds):
+            if not corners_in_front(H, tpl):
+                return "guide behind the camera"
+            quad = target_quad_px(H, tpl)
+            scales = scales_near(tpl.widths_px, quad_width_px(quad), g.scale_window)
+            subset = np.flatnonzero(np.isin(tpl.scale_index, scales)).astype(np.int64)
+            fm = guided_matches(H, uv_all, desc, tpl, subset, g.radius_px, g.max_distance)
+            if fm.n_matches < m.min_matches:
+                return "few guided matches"
+            fit = fit_homography(fm.points_panel_m, fm.uv_px, m)
+            if fit is None:
+                return "no guided homography"
+            H, inl = fit
+        out = (H, fm.points_panel_m, fm.uv_px, inl)
+        if self._good(out):
+            dbg.matched_image_px, dbg.matched_template_px = fm.uv_px, fm.template_px
+            dbg.inlier_mask = inl
+        return out
+
+    def _match_blurred(self, dbg: DetectionDebug) -> _Stage:
+        """The last full-image features matched to the template plus its blurred views (the
+        debug record is kept only when this match is the better one)."""
+        if self._features is None or self._features[1] is None or self._blurred is None:
+            return "no features"
+        saved = (dbg.matched_image_px, dbg.matched_template_px, dbg.inlier_mask)
+        out = self._fit(self._blurred, dbg, record=False)
+        if not self._good(out):
+            dbg.matched_image_px, dbg.matched_template_px, dbg.inlier_mask = saved
+        return out
+
     def _zoom(
         self,
         gray: NDArray[np.uint8],
@@ -470,8 +581,6 @@ class PanelDetector:
                 region = np.asarray(cv2.resize(region, size_z, interpolation=cv2.INTER_CUBIC))
                 f = size_z[0] / (x1 - x0)
             out = self._match(region, self._zoom_orb, dbg, f, (x0, y0), record=False)
-            if not isinstance(out, str) and enough_inliers(
-                int(out[3].sum()), len(out[2]), self.cfg.matching
-            ):
+            if not isinstance(out, str) and self._good(out):
                 return out
         return None

@@ -9,8 +9,9 @@ pixels wide, down to a close, partial view.
 
 from __future__ import annotations
 
+import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -19,6 +20,7 @@ import PIL.Image
 from numpy.typing import NDArray
 
 from ..config.perception import PerceptionConfig
+from .blur import motion_blur_kernel
 from .synthetic import pixel_to_panel_matrix
 
 FloatArray = NDArray[np.float64]
@@ -133,13 +135,42 @@ def build_template(
         )
     if float(gray.std()) < 2.0:
         raise TemplateError("template image is (nearly) uniform: no features to match")
+    widths = tuple(cfg.template.widths_px)
+    descs, px, idx = _scale_features(gray, widths, cfg, None)
+    if len(descs) < cfg.template.min_keypoints:
+        raise TemplateError(
+            f"template yields {len(descs)} ORB keypoints over {len(widths)} scales, needs >= "
+            f"{cfg.template.min_keypoints}: it is too plain (featureless) to be detected"
+        )
+    return PanelTemplate(
+        gray=gray,
+        width_m=float(width_m),
+        height_m=float(height_m),
+        descriptors=descs,
+        points_panel_m=_panel_points(px, gray.shape, width_m, height_m),
+        points_px=px,
+        scale_index=idx,
+        widths_px=widths,
+    )
+
+
+def _scale_features(
+    gray: NDArray[np.uint8],
+    widths: tuple[int, ...],
+    cfg: PerceptionConfig,
+    kernel: NDArray[np.float32] | None,
+) -> tuple[NDArray[np.uint8], FloatArray, NDArray[np.int64]]:
+    """ORB (descriptors, full-resolution pixels, scale index) of ``gray`` resampled to each
+    of ``widths``, each resampled image convolved with ``kernel`` first when given."""
+    h, w = gray.shape
     orb = make_orb(cfg, cfg.orb.template_features_per_scale, cfg.orb.template_levels)
     descs, pts_px, idx = [], [], []
-    widths = tuple(cfg.template.widths_px)
     for i, width_px in enumerate(widths):
         h_px = max(1, round(h * width_px / w))
         interp = cv2.INTER_AREA if width_px < w else cv2.INTER_LINEAR
         small = cv2.resize(gray, (width_px, h_px), interpolation=interp)
+        if kernel is not None:
+            small = cv2.filter2D(small, -1, kernel, borderType=cv2.BORDER_REFLECT)
         kps, d = orb.detectAndCompute(small, None)
         if d is None or not kps:
             continue
@@ -149,25 +180,52 @@ def build_template(
         pts_px.append((uv + 0.5) * s - 0.5)
         descs.append(d)
         idx.append(np.full(len(kps), i, dtype=np.int64))
-    n = sum(len(d) for d in descs)
-    if n < cfg.template.min_keypoints:
-        raise TemplateError(
-            f"template yields {n} ORB keypoints over {len(widths)} scales, needs >= "
-            f"{cfg.template.min_keypoints}: it is too plain (featureless) to be detected"
-        )
-    px = np.vstack(pts_px)
-    A = pixel_to_panel_matrix(w, h, width_m, height_m)
+    if not descs:
+        return np.zeros((0, 32), np.uint8), np.zeros((0, 2)), np.zeros(0, np.int64)
+    return np.vstack(descs), np.vstack(pts_px), np.concatenate(idx)
+
+
+def _panel_points(
+    px: FloatArray, shape: tuple[int, ...], width_m: float, height_m: float
+) -> FloatArray:
+    """(N, 3) panel-frame points [m] of full-resolution template pixels ``px``."""
+    A = pixel_to_panel_matrix(shape[1], shape[0], width_m, height_m)
     yz = px @ A[:2, :2].T + A[:2, 2]
-    points = np.column_stack([np.zeros(len(px)), yz])
-    return PanelTemplate(
-        gray=gray,
-        width_m=float(width_m),
-        height_m=float(height_m),
-        descriptors=np.vstack(descs),
-        points_panel_m=points,
+    return np.column_stack([np.zeros(len(px)), yz])
+
+
+def with_blurred_views(
+    template: PanelTemplate, cfg: PerceptionConfig, length_px: float, directions: int
+) -> PanelTemplate:
+    """The template's features plus those of its motion-blurred views.
+
+    Every template scale is blurred by a linear kernel ``length_px`` long (in the resampled
+    template's pixels) in each of ``directions`` directions evenly spread over 180 deg, and its
+    ORB features are added (same scale index, same metric positions). A camera image smeared
+    by motion has lost the fine texture that the sharp template's descriptors encode; the
+    blurred views' descriptors look like it.
+
+    Parameters
+    ----------
+    template : the sharp template's features.
+    cfg : perception configuration (ORB settings, template widths).
+    length_px : blur length [px of each resampled template scale].
+    directions : number of blur directions [-].
+    """
+    descs, pxs, idxs = [template.descriptors], [template.points_px], [template.scale_index]
+    for k in range(directions):
+        kernel = motion_blur_kernel(length_px, math.pi * k / directions)
+        d, p, i = _scale_features(template.gray, template.widths_px, cfg, kernel)
+        descs.append(d)
+        pxs.append(p)
+        idxs.append(i)
+    px = np.vstack(pxs)
+    return replace(
+        template,
+        descriptors=np.ascontiguousarray(np.vstack(descs)),
+        points_panel_m=_panel_points(px, template.gray.shape, template.width_m, template.height_m),
         points_px=px,
-        scale_index=np.concatenate(idx),
-        widths_px=widths,
+        scale_index=np.concatenate(idxs),
     )
 
 

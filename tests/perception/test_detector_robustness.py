@@ -18,7 +18,7 @@ import os
 import numpy as np
 import pytest
 
-from iauv_toolbox.config import Config
+from iauv_toolbox.config import Config, load_config
 from iauv_toolbox.geometry.camera import camera_matrix
 from iauv_toolbox.perception import PanelDetector
 from iauv_toolbox.perception.scenes import (
@@ -39,13 +39,24 @@ N_NEGATIVE = 24
 MAX_REL_ERROR = 0.02
 
 #: conditions where every frame within 3 m must be found within 2 % of the range (the issue's
-#: requirement, met): clear, turbid, oblique and unevenly lit views, and oblique in turbid water
-MET = ("clean", "turbid", "oblique", "lighting", "oblique+turbid")
+#: requirement, met): clear, turbid, oblique and unevenly lit views, oblique in turbid water,
+#: and motion blur alone or in turbid water (the blurred template views and guided matching
+#: find the blurred frames the sharp template's ratio-tested matches missed)
+MET = ("clean", "turbid", "oblique", "lighting", "oblique+turbid", "blur", "blur+turbid")
 #: conditions where the requirement is not met in every frame yet (a quarter occluded, motion
 #: blur with another degradation; misses at 2.4-3 m, where the target is 80-100 px wide):
-#: at least MIN_HARD_RATE of these frames are found, and every detection is within 2 %
+#: at least MIN_HARD_RATE of these frames are found, and every detection is within 2 %.
+#: Known to fail on base seed 5: one oblique, unevenly lit view 8.6 px blurred at 2.95 m is
+#: found (by the blurred template views) 2.66 % off (with refinement.gain_normalisation_px
+#: = 20 it is 0.89 %); over base seeds 1-3, 5, 6 and 8 it is the one wrong pose in 240 frames
 HARD = ("occlusion", "blur", "occlusion+lighting", "blur+turbid", "oblique+blur+lighting")
 MIN_HARD_RATE = 0.8
+#: a quarter occluded *and* blurred 5-9 px, and every degradation at once: the requirement is
+#: far from met (over base seeds 1-3, 5, 6 and 8: 40/48 and 23/48 frames found within 2 %,
+#: 24/48 and 11/48 without the blurred views and guided matching); at least MIN_WORST_RATE
+#: of these frames are found, and every detection is within 2 %
+WORST = ("occlusion+blur", "all")
+MIN_WORST_RATE = 0.5
 
 
 def _run(setup, name: str) -> tuple[int, list[str], list[str]]:
@@ -68,6 +79,15 @@ def _run(setup, name: str) -> tuple[int, list[str], list[str]]:
         if rel > MAX_REL_ERROR:
             wrong.append(f"{label}: position error {100 * rel:.2f} % of the range")
     return found, misses, wrong
+
+
+@pytest.fixture(scope="module")
+def cfg() -> Config:
+    """The detector with its recovery stages for hard scenes on (``perception.blur_views`` and
+    ``perception.guided``, off by default)."""
+    return load_config(
+        overrides={"perception": {"blur_views": {"enabled": True}, "guided": {"enabled": True}}}
+    )
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +119,18 @@ def test_occluded_and_blurred_frames_mostly_found_and_never_wrong(setup) -> None
     n = N_SCENES * len(HARD)
     assert not wrong, wrong
     assert found >= MIN_HARD_RATE * n, f"{found}/{n} found; misses: {misses}"
+
+
+def test_occluded_and_blurred_frames_half_found_and_never_wrong(setup) -> None:
+    """Occluded and blurred, and all degradations at once (8 scenes each at 1-3 m): at least
+    half of the frames are detected, and every detection is within 2 % of the range."""
+    found, misses, wrong = 0, [], []
+    for name in WORST:
+        f, m, w = _run(setup, name)
+        found, misses, wrong = found + f, misses + m, wrong + w
+    n = N_SCENES * len(WORST)
+    assert not wrong, wrong
+    assert found >= MIN_WORST_RATE * n, f"{found}/{n} found; misses: {misses}"
 
 
 def test_no_panel_reported_on_seabed_scenes_with_other_pictures(setup) -> None:
