@@ -211,3 +211,12 @@ def mavproxy(tmp: Path) -> Any:
         return proc
 
     return start
+
+
+def wait_connected(tmp: Path, timeout_s: float = 60.0) -> bool:
+    """Wait until the companion of :func:`run_over_link` in ``tmp`` reads its link: its
+    ``link.tlog`` (opened empty when the vehicle is made, after the stack is built) has data.
+    Start-up (imports, numba caches, the stack) takes a few seconds more on a loaded machine,
+    so a test timing something "into the mission" counts from here, not from the spawn."""
+    tlog = tmp / "dock" / "link.tlog"
+    return wait_until(lambda: tlog.exists() and tlog.stat().st_size > 0, timeout_s)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from link_runs import run_over_link, short_start
+from link_runs import run_over_link, short_start, wait_connected
 
 from iauv_toolbox.config import load_config
 
@@ -210,7 +210,10 @@ def test_frames_older_than_the_limit_are_dropped_and_never_detected(tmp_path: Pa
     start, rough = short_start(cfg, 11)
 
     def stop_after(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
-        time.sleep(7.0)
+        # 5 s of the stream after the link is up (from the spawn, start-up under load once
+        # left only 1.2 s of frames in a fixed 7 s)
+        assert wait_connected(tmp_path), "the companion never read its link"
+        time.sleep(5.0)
         dock.send_signal(signal.SIGTERM)
 
     overlay = {"mavlink": {"camera": {"max_frame_age_s": 0.02}}}
