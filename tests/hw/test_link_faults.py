@@ -35,6 +35,7 @@ from link_runs import (
     pose_args,
     run_over_link,
     short_start,
+    wait_connected,
     wait_until,
 )
 
@@ -115,7 +116,8 @@ def test_killed_companion_leaves_neutral_thrusters_and_a_new_one_docks(tmp_path:
     second: dict[str, object] = {}
 
     def kill_and_restart(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
-        time.sleep(7.0)
+        assert wait_connected(tmp_path), "the companion never read its link"
+        time.sleep(4.0)  # into the mission (counted from the spawn, start-up under load varies)
         dock.send_signal(signal.SIGKILL)
         dock.wait()
         time.sleep(6.0)  # past the boards' heartbeat failsafe (5 s): they disarm

@@ -71,7 +71,8 @@ def test_boards_killed_mid_mission_end_it_link_lost(tmp_path: Path) -> None:
     killed: list[float] = []
 
     def kill_boards(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
-        time.sleep(8.0)
+        assert wait_connected(tmp_path), "the companion never read its link"
+        time.sleep(5.0)  # into the mission (counted from the spawn, start-up under load varies)
         assert dock.poll() is None and boards.poll() is None
         boards.send_signal(signal.SIGKILL)
         killed.append(time.monotonic())
@@ -101,7 +102,8 @@ def test_short_outage_neutral_then_recovery_and_sigterm_stops_safely(tmp_path: P
     start, rough = short_start(cfg, 9)
 
     def freeze(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
-        time.sleep(8.0)
+        assert wait_connected(tmp_path), "the companion never read its link"
+        time.sleep(5.0)  # into the mission (counted from the spawn, start-up under load varies)
         os.kill(dock.pid, signal.SIGSTOP)
         # > the boards' command timeout (1 s), < the heartbeat timeouts (5 s); kept short
         # enough that the datagrams queued meanwhile fit the OS's default socket receive
@@ -150,7 +152,8 @@ def test_long_outage_disarms_the_boards_until_re_armed(tmp_path: Path) -> None:
     start, rough = short_start(cfg, 10)
 
     def freeze(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
-        time.sleep(6.0)
+        assert wait_connected(tmp_path), "the companion never read its link"
+        time.sleep(3.0)  # into the mission (counted from the spawn, start-up under load varies)
         os.kill(dock.pid, signal.SIGSTOP)
         time.sleep(6.5)  # > the boards' companion heartbeat timeout (5 s)
         os.kill(dock.pid, signal.SIGCONT)
