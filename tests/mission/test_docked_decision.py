@@ -43,6 +43,16 @@ def _detection(state: VehicleState, t: float) -> PanelDetection:
     )
 
 
+def _push_until_decided(m: DockingMission, state_at, detect, t_max_s: float = 10.0) -> None:  # type: ignore[no-untyped-def]
+    """Step the pushing mission with ``state_at(t)`` and ``detect(state, t)`` (None = no
+    detection) every ``DT`` until it leaves PUSH or ``t_max_s`` passes."""
+    t = 0.0
+    while m.status.phase is Phase.PUSH and t < t_max_s:
+        t += DT
+        s = state_at(t)
+        m.step(MissionInputs(t, s, Landmark(PANEL), detect(s, t)))
+
+
 def test_docked_from_the_ekf_alone_is_reported_as_such() -> None:
     """No fresh detection: the mission may still decide from the EKF's vehicle and panel
     estimates, and then says so (``docked_source == "ekf"``)."""
@@ -211,11 +221,7 @@ def test_a_constant_calibration_offset_of_the_tips_does_not_block_docked() -> No
     Constant offsets inside the bore (here 9 mm) are seated; the tips do not move."""
     m = DockingMission(load_config(None))
     _pushing(m)
-    t = 0.0
-    while m.status.phase is Phase.PUSH and t < 10.0:
-        t += DT
-        s = _seated_state(m, t)
-        m.step(MissionInputs(t, s, Landmark(PANEL), _detection_off(s, t, 0.009)))
+    _push_until_decided(m, lambda t: _seated_state(m, t), lambda s, t: _detection_off(s, t, 0.009))
     assert m.status.phase is Phase.DOCKED and m.status.docked_source == "camera"
 
 
@@ -228,12 +234,11 @@ def test_a_probe_held_on_a_funnel_rim_is_not_docked() -> None:
     side_z = min(pr.tip_m[2] for pr in cfg.vehicle.probes)
     pitch = math.atan2(0.08, bottom.tip_m[2] - side_z)  # nose-up: the bottom tip held back
     _pushing(m)
-    t = 0.0
-    while m.status.phase is Phase.PUSH and t < 20.0:
-        t += DT
-        s = _seated_state(m, t)
-        s = VehicleState(t, NedPose(*s.pose.position, 0.0, pitch, 0.0))
-        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+
+    def pitched(t: float) -> VehicleState:
+        return VehicleState(t, NedPose(*_seated_state(m, t).pose.position, 0.0, pitch, 0.0))
+
+    _push_until_decided(m, pitched, _detection, t_max_s=20.0)
     assert m.status.phase is not Phase.DOCKED
     assert m.status.jams >= 1
 
@@ -251,12 +256,11 @@ def test_a_bottom_probe_held_short_by_the_trim_is_seen_in_the_ahrs_pitch(
     m = DockingMission(cfg)
     _pushing(m)
     pitch = math.radians(pitch_deg)
-    t = 0.0
-    while m.status.phase is Phase.PUSH and t < 10.0:
-        t += DT
-        s = _seated_state(m, t)
-        s = VehicleState(t, NedPose(*s.pose.position, 0.0, pitch, 0.0))
-        m.step(MissionInputs(t, s, Landmark(PANEL), _detection(s, t)))
+
+    def pitched(t: float) -> VehicleState:
+        return VehicleState(t, NedPose(*_seated_state(m, t).pose.position, 0.0, pitch, 0.0))
+
+    _push_until_decided(m, pitched, _detection)
     assert (m.status.phase is Phase.DOCKED) is docked
     spread = m.attitude_tip_spread_m(0.0, pitch)
     assert (spread <= cfg.mission.dock_detection.tip_attitude_tol_m) is docked
