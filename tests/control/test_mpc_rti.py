@@ -3,12 +3,14 @@ and the same optimum as the converged SQP."""
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from iauv_toolbox.config import load_config
 from iauv_toolbox.config.root import ConfigError
 from iauv_toolbox.control.mpc import MpcController, state_vector
+from iauv_toolbox.control.mpc.buffers import FunctionBuffers
 from iauv_toolbox.control.mpc.targets import request_target
 from iauv_toolbox.interfaces.controller import WaypointRequest
 from iauv_toolbox.types import BodyTwist, NedPose, VehicleState
@@ -97,3 +99,56 @@ def test_rti_iterations_below_one_is_a_configuration_error() -> None:
     """rti_iterations = 0 is rejected by the schema, naming the key."""
     with pytest.raises(ConfigError, match="rti_iterations"):
         _controller("rti_qrqp", rti_iterations=0)
+
+
+def test_in_place_evaluation_gives_the_values_of_ordinary_casadi_calls() -> None:
+    """The QP data function and the QP evaluated in place on bound numpy arrays
+    (``FunctionBuffers``, as each real-time iteration does) give exactly the values of ordinary
+    CasADi calls on the same inputs (tolerance 0: same functions, same inputs)."""
+    ctrl = _controller("rti_qrqp")
+    prob = ctrl.problem
+    rti = prob.rti
+    assert rti is not None
+    x = state_vector(STATE)
+    target = request_target(REQUEST, STATE, ctrl.mcfg, ctrl.velocity_limit, None)
+    d, f0 = np.array([1.0, -2.0, 0.5, 0.1]), np.full(ctrl.params.n_thrusters, 3.0)
+    p = np.concatenate(
+        [
+            x,
+            target.pose_ref,
+            target.velocity_ref,
+            np.sqrt(target.pose_weight),
+            np.sqrt(target.velocity_weight),
+            d,
+            f0,
+        ]
+    )
+    w = prob.initial_guess(x, f0, d)
+    lam_g = np.linspace(-2.0, 2.0, rti.ng)
+    data = FunctionBuffers(rti.data_function)
+    h, grad, g, jac = data.evaluate(w, p, lam_g)
+    ref = rti.data_function(w, p, lam_g)
+    for got, want in zip((h, grad, g, jac), ref, strict=True):
+        assert np.array_equal(got, np.asarray(want.nonzeros()))
+
+    qp_args = {
+        "h": h,
+        "g": grad,
+        "a": jac,
+        "lba": prob.lbg - g,
+        "uba": prob.ubg - g,
+        "lbx": prob.lbx - w,
+        "ubx": prob.ubx - w,
+        "x0": np.zeros(rti.nx),
+        "lam_x0": np.zeros(rti.nx),
+        "lam_a0": lam_g,
+    }
+    qp = FunctionBuffers(rti.qp, unbound=("q", "p"))
+    for name, value in qp_args.items():
+        qp.inputs[name][:] = value
+    qp()
+    sparse = {"h": ca.DM(rti.qp.sparsity_in("h"), h), "a": ca.DM(rti.qp.sparsity_in("a"), jac)}
+    want_qp = rti.qp(**{**qp_args, **sparse})
+    assert qp.stats()["success"] and qp.stats()["iter_count"] > 0
+    for name in ("x", "lam_a", "lam_x", "cost"):
+        assert np.array_equal(qp.outputs[name], np.asarray(want_qp[name]).ravel()), name

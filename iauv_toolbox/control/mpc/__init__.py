@@ -10,6 +10,8 @@ Modules, in the order the data flows through them:
     The body-frame disturbance observer (:func:`disturbance_update`, :func:`lagged_mean_force`).
 ``problem``
     The optimal-control problem, its solver and warm starts (:class:`MpcProblem`).
+``buffers``
+    CasADi functions evaluated in place on numpy arrays (:class:`FunctionBuffers`).
 ``rti``
     The real-time iteration: one linearisation and one QP per warm step (:class:`RealTimeIteration`).
 ``codegen``
@@ -20,6 +22,7 @@ Modules, in the order the data flows through them:
 
 from __future__ import annotations
 
+from .buffers import FunctionBuffers
 from .controller import MpcController, MpcStepInfo, state_vector
 from .model import (
     CONTROLLED_ROWS,
@@ -42,6 +45,7 @@ from .targets import N_REF, MpcTarget, request_target
 
 __all__ = [
     "CONTROLLED_ROWS",
+    "FunctionBuffers",
     "N_DIST",
     "N_REF",
     "N_STATE",

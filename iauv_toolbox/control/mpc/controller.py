@@ -25,6 +25,7 @@ from ...types import BodyWrench, VehicleState
 from ..allocation import WRENCH_AXES, Allocator
 from ..contact_hold import ContactHold
 from ..feedforward import AXES_6DOF
+from .buffers import FunctionBuffers
 from .model import CONTROLLED_ROWS, N_DIST, discrete_dynamics_dt, model_params
 from .observer import disturbance_update, lagged_mean_force
 from .problem import MpcProblem, MpcSolution
@@ -107,7 +108,14 @@ class MpcController:
         self._dob_tc = np.asarray(dob.time_constant_s, dtype=np.float64)
         self._dob_limit = np.asarray(dob.limit, dtype=np.float64)
         self._thr_tc = np.array([t.time_constant_s for t in cfg.vehicle.thrusters])
-        self._observer_step = discrete_dynamics_dt(self.params, self.mcfg.integrator_substeps)
+        # the observer's model step, evaluated in place (a plain CasADi call converts its
+        # arguments and allocates per call: most of the observer's cost in a closed loop)
+        self._observer_f = FunctionBuffers(
+            discrete_dynamics_dt(self.params, self.mcfg.integrator_substeps)
+        )
+        # wrench rows the allocator ignores (e.g. roll K: unactuated)
+        allocated = {int(r) for r in self.allocator.allocated_rows}
+        self._unallocated = [i for i in range(6) if i not in allocated]
         self.steps = 0
         self.fallback_count = 0
         self.rejected_inputs = 0
@@ -149,6 +157,10 @@ class MpcController:
             self.rejected_inputs += 1
             raise err
         return state_vector(state)
+
+    def _observer_step(self, x: FloatArray, f: FloatArray, d: FloatArray, h: float) -> FloatArray:
+        """The prediction model's state after ``h`` [s] (``discrete_dynamics_dt``)."""
+        return self._observer_f.evaluate(x, f, d, h)[0]
 
     def _observe(self, x: FloatArray, stamp: float) -> None:
         """Advance the thruster-lag estimate and the disturbance observer to ``stamp``."""
@@ -244,8 +256,7 @@ class MpcController:
                 log.info("MPC solves again at t=%.3f s after a PID fallback", stamp)
             forces = np.clip(forces, self.params.force_min_n, self.params.force_max_n)
             wrench = self.params.tam @ forces  # M is zero by constraint where allocated
-            unallocated = [i for i in range(6) if i not in self.allocator.allocated_rows]
-            wrench[unallocated] = 0.0  # e.g. roll K: unactuated, the allocator ignores it
+            wrench[self._unallocated] = 0.0  # e.g. roll K: unactuated, the allocator ignores it
             self._track_fallback(wrench)
             self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
         self._f_cmd = forces.copy()

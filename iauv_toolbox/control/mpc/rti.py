@@ -22,17 +22,25 @@ then ``w <- w + Delta`` and ``lambda <- lambda_QP`` (no line search). ``H`` is t
 chosen by ``MpcConfig.hessian``. The QP data (``H``, ``grad f``, ``g``, ``J_g``) come from one
 CasADi function evaluation per iteration; the QP is CasADi's ``qrqp``, warm-started with the
 shifted multipliers.
+
+Both are evaluated in place (:class:`.buffers.FunctionBuffers`): numpy arrays allocated once,
+bound to the functions' inputs and outputs, and one work memory per function. The values are
+those of an ordinary call (same functions, same inputs); a call with numpy or ``DM``
+arguments instead converts every argument, allocates the function's work vectors and converts
+the outputs back, which took about 0.3 ms of the QP data evaluation and 0.4 ms of the QP per
+iteration at horizon 20 (measured on one core).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
 from numpy.typing import NDArray
+
+from .buffers import FunctionBuffers
 
 FloatArray = NDArray[np.float64]
 
@@ -122,7 +130,7 @@ class RealTimeIteration:
         )
         """``(w, p, lam_g) -> (H, grad f, g, J_g)``: the QP of one iteration."""
         self.data = data if data is not None else self.data_function
-        self.qp = ca.conic(
+        self.qp: ca.Function = ca.conic(
             "rti_qp",
             "qrqp",
             {"h": h.sparsity(), "a": jac.sparsity()},
@@ -136,6 +144,17 @@ class RealTimeIteration:
         )
         self.feasibility_tolerance = feasibility_tolerance
         self.qp_restarts = qp_restarts
+        # q and p are empty: left unbound; x0 is bound (zero, or the result on a restart)
+        self._qp = FunctionBuffers(self.qp, unbound=("q", "p"))
+
+    @property
+    def data(self) -> ca.Function:
+        """The QP data function in use (:attr:`data_function` or a replacement)."""
+        return self._data.function
+
+    @data.setter
+    def data(self, function: ca.Function) -> None:
+        self._data = FunctionBuffers(function)
 
     def step(
         self,
@@ -166,36 +185,41 @@ class RealTimeIteration:
         lam_x = np.zeros(self.nx) if lam_x0 is None else np.asarray(lam_x0, dtype=np.float64)
         started = time.perf_counter()
         status, success, qp_iter, done, restarts = MAX_ITER_STATUS, False, 0, 0, 0
+        data, qp = self._data, self._qp
+        d_in, d_out, q_in, q_out = data.inputs, data.outputs, qp.inputs, qp.outputs
+        d_in["p"][:] = p
         for _ in range(iterations):
-            h, grad, g_dm, jac = self.data(w, p, lam_g)
-            g = np.asarray(g_dm, dtype=np.float64).ravel()
-            args: dict[str, Any] = {
-                "h": h,
-                "g": grad,
-                "a": jac,
-                "lba": lbg - g,
-                "uba": ubg - g,
-                "lbx": lbx - w,
-                "ubx": ubx - w,
-                "lam_a0": lam_g,
-                "lam_x0": lam_x,
-            }
-            out, success, status, n_iter, n_restart = self._solve_qp(args)
+            d_in["x"][:] = w
+            d_in["lam_g"][:] = lam_g
+            data()  # H, grad f, g, J_g at (w, p, lam_g)
+            g = d_out["g"]
+            q_in["h"][:] = d_out["h"]
+            q_in["g"][:] = d_out["grad_f"]
+            q_in["a"][:] = d_out["jac_g"]
+            np.subtract(lbg, g, out=q_in["lba"])
+            np.subtract(ubg, g, out=q_in["uba"])
+            np.subtract(lbx, w, out=q_in["lbx"])
+            np.subtract(ubx, w, out=q_in["ubx"])
+            q_in["x0"][:] = 0.0
+            q_in["lam_a0"][:] = lam_g
+            q_in["lam_x0"][:] = lam_x
+            success, status, n_iter, n_restart = self._solve_qp()
             done += 1
             qp_iter += n_iter
             restarts += n_restart
             if not success:
                 break
-            w = w + np.asarray(out["x"], dtype=np.float64).ravel()  # full step, no line search
-            lam_g = np.asarray(out["lam_a"], dtype=np.float64).ravel()
-            lam_x = np.asarray(out["lam_x"], dtype=np.float64).ravel()
+            w = w + q_out["x"]  # full step, no line search
+            lam_g = q_out["lam_a"].copy()
+            lam_x = q_out["lam_x"].copy()
             if budget_s is not None and time.perf_counter() - started > budget_s:
                 status, success = STOPPED_STATUS, False
                 break
         return RtiResult(success, status, done, qp_iter, restarts, w, lam_g, lam_x)
 
-    def _solve_qp(self, args: dict[str, Any]) -> tuple[dict[str, Any], bool, str, int, int]:
-        """One QP: ``(out, success, status, active-set iterations, restarts)``.
+    def _solve_qp(self) -> tuple[bool, str, int, int]:
+        """The QP on the bound inputs: ``(success, status, active-set iterations, restarts)``,
+        its solution in the QP buffer's outputs.
 
         ``qrqp`` can report convergence with simple bounds still violated (seen on cold
         starts: 0.56 N beyond a thruster limit after 48 iterations, with the linear
@@ -203,20 +227,24 @@ class RealTimeIteration:
         it (its point and active set), up to ``qp_restarts`` times, until the bounds hold to
         ``feasibility_tolerance`` (relative to 1 + |bound|); otherwise the QP has failed.
         """
-        lbx, ubx = args["lbx"], args["ubx"]
+        qp = self._qp
+        q_in, q_out = qp.inputs, qp.outputs
+        lbx, ubx = q_in["lbx"], q_in["ubx"]
         tol_lo = self.feasibility_tolerance * (1.0 + np.abs(lbx))
         tol_hi = self.feasibility_tolerance * (1.0 + np.abs(ubx))
         n_iter = 0
         for restart in range(self.qp_restarts + 1):
-            out = self.qp(**args)
-            st = self.qp.stats()
+            qp()
+            st = qp.stats()
             n_iter += int(st.get("iter_count", 0))
             if not st.get("success", False):
-                return out, False, str(st.get("return_status", "QP failed")), n_iter, restart
-            x = np.asarray(out["x"], dtype=np.float64).ravel()
+                return False, str(st.get("return_status", "QP failed")), n_iter, restart
+            x = q_out["x"]
             with np.errstate(invalid="ignore"):  # inf - inf on unbounded entries
                 feasible = bool(np.all(x >= lbx - tol_lo) and np.all(x <= ubx + tol_hi))
             if feasible:
-                return out, True, "Solve_Succeeded", n_iter, restart
-            args = {**args, "x0": out["x"], "lam_x0": out["lam_x"], "lam_a0": out["lam_a"]}
-        return out, False, "QP_Bounds_Violated", n_iter, self.qp_restarts
+                return True, "Solve_Succeeded", n_iter, restart
+            q_in["x0"][:] = x  # restart from the result: its point and active set
+            q_in["lam_x0"][:] = q_out["lam_x"]
+            q_in["lam_a0"][:] = q_out["lam_a"]
+        return False, "QP_Bounds_Violated", n_iter, self.qp_restarts
