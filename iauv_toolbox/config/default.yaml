@@ -1110,7 +1110,8 @@ control:
     # the shifted last plan, each one ``qrqp`` QP with its full step, so the work per step is
     # bounded (set-point changes no longer cost several SQP iterations) and the plan converges
     # to the NLP's solution over the following steps; a cold start (first step, request-kind
-    # change) is solved by ``sqpmethod`` as with ``"sqp_qrqp"``. Default ``"rti_qrqp"``: in one
+    # change) is solved by ``sqpmethod`` as with ``"sqp_qrqp"`` (if it runs out of iterations,
+    # that step falls back to the PID and its iterate is the next step's warm start). Default ``"rti_qrqp"``: in one
     # run of benchmarks/mpc_solve.py (horizon 20, one core, CPU time of the solve) median 2.1
     # against 3.9 ms and p99 3.3 against 12.6 ms for ``"sqp_qrqp"``, with the same final error
     # (1.36 mm) and no fallback; repeated at a fixed state its iterates reach the SQP's solution

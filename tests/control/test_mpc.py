@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import shutil
 
 import numpy as np
@@ -231,3 +232,21 @@ def test_compiled_functions_give_bit_identical_wrenches_and_reuse_the_cache(tmp_
     assert again.problem.library == cc.problem.library
     assert again.problem.library.stat().st_mtime_ns == built
     assert list(tmp_path.glob("*.so")) == [cc.problem.library]
+
+
+def test_cold_solve_out_of_iterations_warm_starts_the_next_step() -> None:
+    """From rest, a cold waypoint 2.1 m away, 0.5 m deeper and 0.3 rad turned (the mission's
+    LOS-to-holonomic handover right after a start near the panel) exhausts the SQP's 25
+    iterations: that step falls back to the PID and its iterate warm-starts the next, so the
+    MPC solves on the next step instead of restarting cold and failing step after step (it
+    once fell back for 2 s on end in a docking)."""
+    ctrl, _ = _controller()
+    h = math.radians(15.0)
+    start = NedPose(14.6 - 4.0 * math.cos(h), 4.0 - 4.0 * math.sin(h), 2.5, 0.0, 0.0, 0.3)
+    req = WaypointRequest(12.6, 4.0, 3.0, 0.0)
+    ctrl.step(VehicleState(0.0, start, BodyTwist()), req)
+    assert ctrl.last.used_fallback and "Maximum_Iterations_Exceeded" in ctrl.last.reason
+    for k in range(1, 6):
+        ctrl.step(VehicleState(0.05 * k, start, BodyTwist()), req)
+        assert not ctrl.last.used_fallback, (k, ctrl.last.reason)
+    assert ctrl.fallback_count == 1

@@ -247,8 +247,15 @@ class MpcController:
             )
             wrench = pid_wrench.as_array()
             forces = self.allocator.solve(wrench).forces_n
-            # keep the plan for the next warm start only if it was a usable one
-            if sol is not None and not np.all(np.isfinite(sol.w)):
+            # a finite iterate the SQP ran out of iterations on is the next step's warm start
+            # (its commands were not used): the iterations then go on across steps, as the
+            # real-time iteration's do. Cold, every step would restart from the same guess and
+            # fail again: a cold waypoint 2.5 m away and turned fell back for 2 s on end.
+            # A non-finite iterate is forgotten.
+            finite = sol is not None and bool(np.all(np.isfinite(sol.w)))
+            if sol is not None and finite and reason.startswith("solver status"):
+                self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
+            elif sol is not None and not finite:
                 self._plan = None
         else:
             assert sol is not None
