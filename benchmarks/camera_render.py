@@ -20,6 +20,13 @@ the 2 m approach point looking at the panel):
   OpenCV passes the kernels replaced (water model on strips of rows, ``cv2.scaleAdd`` noise,
   ``cv2.convertScaleAbs``, ``cv2.flip``), measured in the same run. ``..._cpu`` by CPU time.
 * ``context_ms``: creating a renderer (OpenGL context, textures).
+* ``gl_pass_ms_cpu_by_pose``: the OpenGL pass by stage at three poses of a docking (``far``
+  4.5 m off and 12 deg to the side, ``mid`` 1.6 m, ``docked``: the target fills the frame),
+  process CPU time per frame: ``cull`` (the view test of :mod:`sim.view_culling`),
+  ``scene`` (``mjv_updateScene``), ``draw`` (``mjr_render`` up to ``mjr_finish``),
+  ``read`` (colour and depth read-back), and the same pass with nothing culled
+  (``pass_uncull``) and with each ``sim.render.texture_filter`` (``pass_<filter>``, these
+  change the image); ``culled`` is the number of geoms left out.
 * ``antialias_samples``: the offscreen multisampling in use; ``--antialias N`` overrides it
   (``--antialias 4 --plane-grid 0.01`` reproduces the settings before they were configurable).
 """
@@ -28,18 +35,22 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import time
+from typing import get_args
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("LP_NUM_THREADS", "1")
 
 import cv2  # noqa: E402
+import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 import sim.camera as camera  # noqa: E402
-from iauv_toolbox.config import load_config  # noqa: E402
-from iauv_toolbox.geometry.layout import pose_in_front  # noqa: E402
+from iauv_toolbox.config import Config, load_config  # noqa: E402
+from iauv_toolbox.config.simulation import RenderConfig, TextureFilter  # noqa: E402
+from iauv_toolbox.geometry.layout import docked_distance_m, panel_frame, pose_in_front  # noqa: E402
 from iauv_toolbox.types import NedPose  # noqa: E402
 from sim import Simulator  # noqa: E402
 from sim.camera import CameraRenderer, _water, underwater_image  # noqa: E402
@@ -129,7 +140,75 @@ def main() -> None:
         out["water_whole_image_ms"] = round(wall, 2)
         out["water_whole_image_ms_cpu"] = round(cpu, 2)
         r.close()
+        out["gl_pass_ms_cpu_by_pose"] = _gl_pass_by_pose(sim, cfg, args.frames)
     print(json.dumps(out))
+
+
+def _gl_pass_by_pose(sim: Simulator, cfg: Config, frames: int) -> dict[str, dict[str, float]]:
+    """CPU ms per frame of the OpenGL pass by stage, per pose (see the module docstring)."""
+    p0, R = panel_frame(cfg.panel)
+    poses = {
+        "far": (4.5, 0.6, 12.0),
+        "mid": (1.6, -0.15, -6.0),
+        "docked": (docked_distance_m(cfg.vehicle, cfg.panel) + 0.01, 0.0, 0.0),
+    }
+    renderers = {
+        f: CameraRenderer(
+            sim.model,
+            cfg.model_copy(
+                update={
+                    "sim": cfg.sim.model_copy(update={"render": RenderConfig(texture_filter=f)})
+                }
+            ),
+        )
+        for f in get_args(TextureFilter)
+    }
+    r = renderers["trilinear"]
+    clock = time.process_time
+    res: dict[str, dict[str, float]] = {}
+    m, d = sim.model, sim.data
+    for name, (ahead, right, yaw_deg) in poses.items():
+        pos = p0 + R @ np.array([-ahead, right, 0.0])
+        sim.reset(
+            NedPose.from_arrays(pos, (0.0, 0.0, math.radians(cfg.panel.pose.yaw_deg + yaw_deg)))
+        )
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        t = dict.fromkeys(("cull", "scene", "draw", "read"), 0.0)
+        r._render_pass(d, depth=True)
+        for _ in range(frames):
+            c0 = clock()
+            culled = r._culled(d)
+            c1 = clock()
+            groups = m.geom_group
+            saved = groups[culled]
+            groups[culled] = camera._CULLED_GROUP
+            mujoco.mjv_updateScene(
+                m, d, r._option, None, r._mjcam, mujoco.mjtCatBit.mjCAT_ALL.value, r._scene
+            )
+            groups[culled] = saved
+            c2 = clock()
+            mujoco.mjr_render(r._rect, r._scene, r._con)
+            mujoco.mjr_finish()
+            c3 = clock()
+            mujoco.mjr_readPixels(r._rgb, r._depth, r._rect, r._con)
+            c4 = clock()
+            for k, dt in zip(t, (c1 - c0, c2 - c1, c3 - c2, c4 - c3), strict=True):
+                t[k] += dt
+        row = {k: round(1e3 * v / frames, 3) for k, v in t.items()}
+        row["culled"] = len(culled)
+        for f, rf in renderers.items():
+            _, cpu = _time(lambda rf=rf: rf._render_pass(d, depth=True), frames)
+            row[f"pass_{f}"] = round(cpu, 2)
+        cull = r._culled
+        r._culled = lambda data: np.zeros(0, dtype=np.intp)  # type: ignore[method-assign]
+        _, cpu = _time(lambda: r._render_pass(d, depth=True), frames)
+        r._culled = cull  # type: ignore[method-assign]
+        row["pass_uncull"] = round(cpu, 2)
+        res[name] = row
+    for rf in renderers.values():
+        rf.close()
+    return res
 
 
 if __name__ == "__main__":

@@ -25,6 +25,8 @@ process with one thread per library (``iauv_toolbox.runtime.campaign.WORKER_THRE
   scene update, draw, colour and depth read-back; the rest of ``rendering`` is the per-pixel
   passes and the frame).
 * ``load_average_1min``: the machine's load when the run ended (other processes share it).
+* ``texture_filter``: ``sim.render.texture_filter`` of the trials (``--texture-filter``
+  overrides it; other than ``trilinear`` the images, and so the trials, change).
 """
 
 from __future__ import annotations
@@ -165,11 +167,16 @@ def instrument(timer: PartTimer) -> None:
     MissionRunner.__init__ = init_timed  # type: ignore[method-assign]
 
 
-def run_controller(controller: str, trials: int, seed: int, timer: PartTimer) -> dict[str, Any]:
+def run_controller(
+    controller: str, trials: int, seed: int, timer: PartTimer, texture_filter: str | None = None
+) -> dict[str, Any]:
     """Run the trials with one controller back end; returns its JSON entry."""
     from sim.trial import TrialOptions, run_trial
 
-    cfg = load_config(overrides={"control": {"backend": controller}})
+    overrides: dict[str, Any] = {"control": {"backend": controller}}
+    if texture_filter is not None:
+        overrides["sim"] = {"render": {"texture_filter": texture_filter}}
+    cfg = load_config(overrides=overrides)
     for k in timer.parts:
         timer.parts[k] = timer.parts_cpu[k] = 0.0
     for k in timer.within:
@@ -210,13 +217,19 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=1, help="trials per controller back end")
     ap.add_argument("--seed", type=int, default=0, help="seed of the first trial")
     ap.add_argument("--controllers", default="pid,mpc", help="comma-separated back ends")
+    ap.add_argument(
+        "--texture-filter",
+        default=None,
+        help="sim.render.texture_filter for the trials (default: the configuration's)",
+    )
     args = ap.parse_args()
     timer = PartTimer()
     instrument(timer)
     out: dict[str, Any] = {}
     for c in args.controllers.split(","):
-        out[c] = run_controller(c, args.trials, args.seed, timer)
+        out[c] = run_controller(c, args.trials, args.seed, timer, args.texture_filter)
     cfg = load_config()
+    out["texture_filter"] = args.texture_filter or cfg.sim.render.texture_filter
     cam = cfg.vehicle.camera
     out["camera"] = {"width_px": cam.width_px, "height_px": cam.height_px, "rate_hz": cam.rate_hz}
     out["affinity_cores"] = len(os.sched_getaffinity(0))

@@ -40,17 +40,33 @@ from .frames import frd_to_mj, matrix_to_quat, rot_ned_to_mj  # noqa: E402
 from .pixel_kernels import SCALEADD_FUSED  # noqa: E402
 from .pixel_kernels import load as load_pixel_kernels  # noqa: E402
 from .plant import distortion_remap, intrinsics_deviate, real_camera  # noqa: E402
+from .view_culling import (  # noqa: E402
+    GeomBounds,
+    cannot_see,
+    opaque_plane,
+    rectangle_planes,
+    view_planes,
+)
+from .view_culling import compiled as compiled_culling  # noqa: E402
 
 FloatArray = NDArray[np.float64]
 
 CAMERA_NAME = "front_camera"
 VEHICLE_BODY = "vehicle"
+#: The panel's textured target plane (``sim.mjcf_world``): opaque, it hides what lies behind.
+TARGET_GEOM = "target"
 #: Display gamma of rendered values (2 instead of sRGB's ~2.2: encoding is a square root).
 _GAMMA = 2.0
 #: Rows per strip of the per-pixel passes (cache blocking only: every pass is element-wise, so
 #: the image is the same for any strip height; 32 rows of 640 px keep a strip's float buffers
 #: in the L2 cache, which made the water model about twice as fast as whole-image passes).
 _STRIP_ROWS = 32
+#: OpenGL minification filters of ``sim.render.texture_filter`` (GL_LINEAR_MIPMAP_LINEAR,
+#: GL_LINEAR_MIPMAP_NEAREST, GL_LINEAR).
+_MIN_FILTERS = {"trilinear": 0x2703, "bilinear_mipmap": 0x2701, "bilinear": 0x2601}
+#: Geom group that the renderer's scene options never draw: geoms it cannot see
+#: (:mod:`sim.view_culling`) are moved there while the scene is built, and back right after.
+_CULLED_GROUP = 5
 
 
 def camera_mount_mj(cam: CameraConfig) -> tuple[FloatArray, FloatArray, float]:
@@ -182,6 +198,9 @@ class CameraRenderer:
         wider pinhole and resampled (``cv2.remap``) into the real camera's image (focal length,
         principal point, radial distortion). Frames still carry the calibrated K and mount, as
         a detector given an imperfect calibration has them. None = the calibration is exact.
+    occluders : tuple of str
+        Names of opaque finite plane geoms (missing or non-opaque ones are ignored): geoms
+        wholly hidden behind one of them are not drawn (the image is the same).
 
     Notes
     -----
@@ -192,6 +211,13 @@ class CameraRenderer:
     context is made (default 0: 4x MSAA more than doubles the frame time with software OpenGL).
     The water model and the noise work on the buffers as read (rows bottom-up); only the 8-bit
     result is flipped.
+
+    Geoms the camera cannot see are left out of each frame's scene
+    (:mod:`sim.view_culling`: wholly outside the view, or wholly behind an opaque
+    ``occluders`` plane such as the target); the image is the same byte for byte
+    (``tests/sim/test_view_culling.py``). While the scene is built their ``model.geom_group``
+    is set to a hidden group and restored right after, so nothing else should read the
+    model's geom groups from another thread meanwhile.
 
     The renderer owns the camera's intrinsics and mount: before every frame it writes ``fovy``
     and, when the camera sits on the ``vehicle`` body, its position and orientation from the
@@ -207,6 +233,7 @@ class CameraRenderer:
         rng: np.random.Generator | None = None,
         camera_name: str = CAMERA_NAME,
         plant: CameraPlantConfig | None = None,
+        occluders: tuple[str, ...] = (TARGET_GEOM,),
     ) -> None:
         cam = cfg.vehicle.camera
         cp = plant if plant is not None else CameraPlantConfig()
@@ -257,6 +284,9 @@ class CameraRenderer:
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150.value)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN.value, self._con)
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+        self.texture_filter = cfg.sim.render.texture_filter
+        if self.texture_filter != "trilinear":  # MuJoCo's own filter otherwise
+            self._set_texture_filter(_MIN_FILTERS[self.texture_filter])
         self._scene = mujoco.MjvScene(model, maxgeom=10000)
         self.set_optics(o)
         self._rect = mujoco.MjrRect(0, 0, cam.width_px, cam.height_px)
@@ -264,6 +294,27 @@ class CameraRenderer:
         self._mjcam.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._mjcam.fixedcamid = self._cam_id
         self._option = mujoco.MjvOption()
+        self._option.geomgroup[_CULLED_GROUP] = 0
+        # the geoms drawn at all (the others need no view test) and their fixed bounds
+        drawn = [bool(self._option.geomgroup[g]) if 0 <= g < 6 else False for g in model.geom_group]
+        ids = np.flatnonzero(drawn)
+        is_box = np.asarray(model.geom_type)[ids] == int(mujoco.mjtGeom.mjGEOM_BOX)
+        self._drawn_ids = ids
+        self._fixed_bounds = (
+            np.where(is_box[:, None], np.asarray(model.geom_size)[ids], 0.0),
+            np.asarray(model.geom_rbound, dtype=np.float64)[ids],
+            is_box,
+        )
+        self._aspect = cam.width_px / cam.height_px
+        # opaque visual rectangles that hide what lies behind them (behind_rectangle)
+        self._occluders = [
+            g
+            for g in (mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in occluders)
+            if g >= 0 and opaque_plane(model, g)
+        ]
+        self._occluder_half = np.ascontiguousarray(np.asarray(model.geom_size)[self._occluders, :2])
+        self._cull_out = np.zeros(len(ids), dtype=bool)
+        self._cull_kernel = compiled_culling()  # compiled now, not on the first frame
         self._rgb = np.empty((cam.height_px, cam.width_px, 3), dtype=np.uint8)
         self._depth = np.empty((cam.height_px, cam.width_px), dtype=np.float32)
         # work buffers of the per-pixel passes, reused by every frame (see render_image)
@@ -341,6 +392,17 @@ class CameraRenderer:
 
     # -- low level ---------------------------------------------------------------------------
 
+    def _set_texture_filter(self, gl_min_filter: int) -> None:
+        """Minification filter of the context's 2-D textures (``sim.render.texture_filter``)."""
+        from OpenGL import GL  # MuJoCo's own dependency, behind mujoco.GLContext
+
+        self._gl.make_current()
+        for k in range(self._model.ntex):
+            if int(self._model.tex_type[k]) == int(mujoco.mjtTexture.mjTEXTURE_2D):
+                GL.glBindTexture(GL.GL_TEXTURE_2D, int(self._con.texture[k]))
+                GL.glTexParameteri(GL.GL_TEXTURE_2D, GL.GL_TEXTURE_MIN_FILTER, gl_min_filter)
+        GL.glBindTexture(GL.GL_TEXTURE_2D, 0)
+
     def _apply_mount(self) -> None:
         pos, quat, fovy = self._mount
         self._model.cam_fovy[self._cam_id] = fovy
@@ -356,15 +418,25 @@ class CameraRenderer:
         mujoco.mj_kinematics(self._model, data)
         mujoco.mj_camlight(self._model, data)
         self._gl.make_current()
-        mujoco.mjv_updateScene(
-            self._model,
-            data,
-            self._option,
-            None,
-            self._mjcam,
-            mujoco.mjtCatBit.mjCAT_ALL.value,
-            self._scene,
-        )
+        # geoms the camera cannot see (wholly outside the view or behind the target) are left
+        # out of the scene, moved to a hidden group while it is built: with software OpenGL
+        # their vertices and depth-rejected fragments cost ~1 ms a frame near the panel
+        groups = self._model.geom_group
+        culled = self._culled(data)
+        saved = groups[culled]
+        groups[culled] = _CULLED_GROUP
+        try:
+            mujoco.mjv_updateScene(
+                self._model,
+                data,
+                self._option,
+                None,
+                self._mjcam,
+                mujoco.mjtCatBit.mjCAT_ALL.value,
+                self._scene,
+            )
+        finally:
+            groups[culled] = saved
         F = mujoco.mjtRndFlag
         saved = self._scene.flags.copy()
         if segment:
@@ -375,6 +447,48 @@ class CameraRenderer:
         finally:
             np.copyto(self._scene.flags, saved)
         mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, self._con)
+
+    def _culled(self, data: mujoco.MjData) -> NDArray[np.intp]:
+        """Ids of drawn geoms the camera cannot see (:mod:`sim.view_culling`, compiled)."""
+        m, c, o, ids = self._model, self._cam_id, self._optics, self._drawn_ids
+        tv = math.tan(math.radians(0.5 * float(m.cam_fovy[c])))
+        half, radii, is_box = self._fixed_bounds
+        occ = self._occluders
+        self._cull_kernel(
+            data.geom_xpos, data.geom_xmat, ids, half, radii, is_box,
+            data.cam_xpos[c], data.cam_xmat[c].reshape(3, 3), tv * self._aspect, tv,
+            float(o.far_clip_m), float(o.near_clip_m),
+            data.geom_xpos[occ], data.geom_xmat[occ], self._occluder_half, self._cull_out,
+        )  # fmt: skip
+        culled: NDArray[np.intp] = ids[self._cull_out]
+        return culled
+
+    def _culled_numpy(self, data: mujoco.MjData) -> NDArray[np.intp]:
+        """:meth:`_culled` with the numpy functions of :mod:`sim.view_culling` (reference)."""
+        m, c, o, ids = self._model, self._cam_id, self._optics, self._drawn_ids
+        tv = math.tan(math.radians(0.5 * float(m.cam_fovy[c])))
+        fov = (tv * self._aspect, tv)
+        half, radii, is_box = self._fixed_bounds
+        bounds = GeomBounds(
+            data.geom_xpos[ids], data.geom_xmat[ids].reshape(-1, 3, 3), half, radii, is_box
+        )
+        cam_pos, cam_mat = data.cam_xpos[c], data.cam_xmat[c].reshape(3, 3)
+        hiders = []
+        for k, g in enumerate(self._occluders):
+            planes = rectangle_planes(
+                cam_pos,
+                cam_mat,
+                fov,
+                data.geom_xpos[g],
+                data.geom_xmat[g].reshape(3, 3),
+                (float(self._occluder_half[k, 0]), float(self._occluder_half[k, 1])),
+                o.near_clip_m,
+            )
+            if planes is not None:
+                hiders.append(planes)
+        view = view_planes(cam_pos, cam_mat, fov, o.far_clip_m)
+        culled: NDArray[np.intp] = ids[cannot_see(bounds, view, hiders)]
+        return culled
 
     def _range_up_m(self) -> NDArray[np.float32]:
         """Range [m] of the depth buffer as read (rows bottom-up)."""

@@ -294,15 +294,11 @@ def _funnel(geoms: _Geoms, cfg: Config, index: int) -> tuple[str, ...]:
 def _structure(geoms: _Geoms, cfg: Config) -> None:
     panel, tank = cfg.panel, cfg.tank
     t, s = panel.target, panel.structure
-    # pedestal: from the target surface back to the back plate
-    geoms.box(
-        "pedestal",
-        (0.0, -t.width_m / 2, -t.height_m / 2),
-        (t.pedestal_depth_m, t.width_m / 2, t.height_m / 2),
-        "structure",
-        ROLE_STRUCTURE,
-    )
-    # target: image columns along panel +y (right), rows along panel +z (down), facing -x
+    # target: image columns along panel +y (right), rows along panel +z (down), facing -x.
+    # It comes before the pedestal it covers: drawn first, the depth test rejects the hidden
+    # pedestal face before it is shaded (a full frame of it when docked, ~1 ms with software
+    # OpenGL; the image is the same, the target being opaque and proud of the face). It is
+    # visual only, so the collidable geoms keep their order (and the physics its contacts).
     geoms.plane(
         "target",
         (-_TARGET_PROUD_M, 0.0, 0.0),
@@ -311,6 +307,14 @@ def _structure(geoms: _Geoms, cfg: Config) -> None:
         half_size=(t.width_m / 2, t.height_m / 2),
         cls="visual",
         extra='material="target"',
+    )
+    # pedestal: from the target surface back to the back plate
+    geoms.box(
+        "pedestal",
+        (0.0, -t.width_m / 2, -t.height_m / 2),
+        (t.pedestal_depth_m, t.width_m / 2, t.height_m / 2),
+        "structure",
+        ROLE_STRUCTURE,
     )
     hy, hz = s.back_plate_half_size_yz_m
     zc = s.back_plate_center_z_m

@@ -63,8 +63,8 @@ class CameraView:
         mujoco.mj_camlight(self._model, self._data)
 
     def render(self, stamp_s: float) -> CameraFrame:
-        """A frame of the current state, stamped ``stamp_s`` [s]."""
-        self.kinematics()
+        """A frame of the current state, stamped ``stamp_s`` [s] (the renderer makes the
+        positions current itself, as :meth:`kinematics` does)."""
         frame: CameraFrame = self.make_renderer().render(self._data, stamp_s)
         return frame
 

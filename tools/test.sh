@@ -12,7 +12,7 @@ python3 -m venv .venv
 # compile the EKF's numba kernels into their on-disk cache once, before the suite's many
 # processes (companions, campaign workers) start: a cold first compile takes ~8 s, which a
 # real-time companion must not spend while its boards wait (see the README)
-.venv/bin/python -c "from iauv_toolbox.estimation import ekf_kernels; from iauv_toolbox.perception import hamming; ekf_kernels.load(); hamming.load(); import sim.pixel_kernels"
+.venv/bin/python -c "from iauv_toolbox.estimation import ekf_kernels; from iauv_toolbox.perception import hamming; ekf_kernels.load(); hamming.load(); import sim.pixel_kernels, sim.view_culling; sim.pixel_kernels.load(); sim.view_culling.compiled()"
 .venv/bin/ruff check .
 .venv/bin/ruff format --check .
 .venv/bin/mypy

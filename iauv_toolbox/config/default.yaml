@@ -369,6 +369,19 @@ sim:
     # directional and the surface has no specular term, so a coarse grid looks the same while a
     # fine one costs ~5 ms per frame in vertex work (MuJoCo caps it at 200 x 200 cells).
     plane_grid_m: 0.5
+  # Speed options of the camera's OpenGL pass that change the image (off by default).
+  render:
+    # Minification filter of 2-D textures (target, tank tiles, floor): ``trilinear`` is
+    # MuJoCo's (OpenGL ``LINEAR_MIPMAP_LINEAR``); ``bilinear_mipmap`` samples the nearest mipmap
+    # level only (``LINEAR_MIPMAP_NEAREST``), ``bilinear`` the full-size image (``LINEAR``,
+    # aliasing far away). Software OpenGL spends much of a frame sampling the target's texture
+    # when it fills the view: docked, ``bilinear_mipmap`` took ~3 ms off ~11 ms of CPU per
+    # frame and changed ~80 k pixels by a few counts (PSNR 38-46 dB against ``trilinear``,
+    # below the sensor noise), but the detector lost 1 of 9 benchmark detections at 1-4 m and
+    # its worst error grew from 28 to 36 mm, and in closed loop the detector's time grew by
+    # what the GL pass saved; hence off (``benchmarks/camera_render.py``,
+    # ``benchmarks/closed_loop_throughput.py --texture-filter``) [-].
+    texture_filter: trilinear
   # How the simulated vehicle differs from the on-board model ``vehicle`` (defaults: not at
   # all). ``--profile realistic|hard`` replaces it by a draw from ``profiles``.
   plant:

@@ -3,6 +3,8 @@ the plant's deviations from the on-board model and the profiles that draw them."
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, field_validator, model_validator
 
 from .base import StrictModel, Vec3, nonnegative_each
@@ -78,6 +80,26 @@ class PerturbationConfig(StrictModel):
         return self
 
 
+TextureFilter = Literal["trilinear", "bilinear_mipmap", "bilinear"]
+
+
+class RenderConfig(StrictModel):
+    """Speed options of the camera's OpenGL pass that change the rendered pixels (the
+    defaults keep MuJoCo's own rendering)."""
+
+    texture_filter: TextureFilter = "trilinear"
+    """Minification filter of 2-D textures (target, tank tiles, floor): ``trilinear`` is
+    MuJoCo's (OpenGL ``LINEAR_MIPMAP_LINEAR``); ``bilinear_mipmap`` samples the nearest mipmap
+    level only (``LINEAR_MIPMAP_NEAREST``), ``bilinear`` the full-size image (``LINEAR``,
+    aliasing far away). Software OpenGL spends much of a frame sampling the target's texture
+    when it fills the view: docked, ``bilinear_mipmap`` took ~3 ms off ~11 ms of CPU per
+    frame and changed ~80 k pixels by a few counts (PSNR 38-46 dB against ``trilinear``,
+    below the sensor noise), but the detector lost 1 of 9 benchmark detections at 1-4 m and
+    its worst error grew from 28 to 36 mm, and in closed loop the detector's time grew by
+    what the GL pass saved; hence off (``benchmarks/camera_render.py``,
+    ``benchmarks/closed_loop_throughput.py --texture-filter``) [-]."""
+
+
 class SimConfig(StrictModel):
     """The MuJoCo simulator."""
 
@@ -102,6 +124,8 @@ class SimConfig(StrictModel):
     """The paper's perturbation thruster."""
     optics: WaterOpticsConfig = WaterOpticsConfig()
     """Water optics of the rendered camera."""
+    render: RenderConfig = RenderConfig()
+    """Speed options of the camera's OpenGL pass that change the image (off by default)."""
     plant: PlantConfig = PlantConfig()
     """How the simulated vehicle differs from the on-board model ``vehicle`` (defaults: not at
     all). ``--profile realistic|hard`` replaces it by a draw from ``profiles``."""
