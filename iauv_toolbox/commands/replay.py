@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import ConfigError
+from ..runtime.outputs import folder_problem
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -66,7 +67,8 @@ def _check_out(out: str) -> Path | str:
         return f"--out {d}: exists and is not a directory"
     if target.exists():
         return f"--out {d}: {target} already exists (never overwritten)"
-    return target
+    problem = folder_problem(d)  # created and probed now, not found after the replay
+    return target if problem is None else f"--out {d}: {problem}"
 
 
 def run(args: argparse.Namespace) -> int:

@@ -56,14 +56,24 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--perturbation", action="store_true", help="switch the §7 perturbation thruster on"
     )
     p.add_argument("--no-camera", action="store_true", help="skip rendering (no camera PNGs)")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the outputs of an earlier run in --out (refused without it)",
+    )
     p.set_defaults(func=run)
+
+
+#: Files a run writes into --out (what --force allows to be replaced).
+OUTPUTS = ("trajectory.png", "camera_approach.png", "camera_last.png", "summary.json")
 
 
 def run(args: argparse.Namespace) -> int:
     from ..config import ConfigError, load_config
+    from ._common import check_out_dir
 
     if not (math.isfinite(args.seconds) and 0.0 < args.seconds <= 3600.0):
-        print("iauv sim-demo: --seconds must be in (0, 3600]", file=sys.stderr)
+        print(f"iauv sim-demo: --seconds must be in (0, 3600], is {args.seconds}", file=sys.stderr)
         return 2
     try:
         cfg = load_config(args.config)
@@ -71,7 +81,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"iauv sim-demo: {err}", file=sys.stderr)
         return 2
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    problem = check_out_dir(out, OUTPUTS, args.force)
+    if problem is not None:  # before the simulator starts: nothing on disk is replaced
+        print(f"iauv sim-demo: {problem}", file=sys.stderr)
+        return 2
     summary = simulate_and_plot(
         cfg,
         seconds=float(args.seconds),
@@ -95,13 +108,15 @@ def simulate_and_plot(
     os.environ.setdefault("MUJOCO_GL", "egl")
     import numpy as np
 
-    from sim import Simulator
-
     from ..geometry.layout import pose_in_front
     from ..interfaces.measurements import ThrusterCommand
+    from ..runtime.backends import load_backend
     from ..types import NedPose
 
-    sim = Simulator(cfg, seed=seed, camera=False, perturbation=perturbation)
+    # the simulator through its entry point (``iauv_toolbox.backends``): the core never
+    # imports the ``sim`` package by name
+    backend: Any = load_backend("sim")
+    sim = backend.Simulator(cfg, seed=seed, camera=False, perturbation=perturbation)
     try:
         if camera:
             p, yaw = pose_in_front(cfg.panel, cfg.mission.approach_distance_m)

@@ -75,13 +75,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="latency allowance [s] on top of the identified delay (default: 0.1, the 60-100 ms "
         "of compute latency the gains must tolerate)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated step tests")
+    p.add_argument(
+        "--seed",
+        type=int,
+        help="seed of the simulated step tests (default: 0; not with a recording)",
+    )
     p.add_argument(
         "--profile",
         choices=PROFILE_NAMES,
-        default="nominal",
-        help="simulated plant for the step tests: nominal (the on-board model), realistic or "
-        "hard (deviations drawn with --seed)",
+        help="simulated plant for the step tests: nominal (the on-board model; the default), "
+        "realistic or hard (deviations drawn with --seed); not with a recording",
     )
     p.add_argument(
         "--velocity-source",
@@ -149,12 +152,30 @@ def _start_poses(cfg: Config) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.controller == "mpc":
+        return _err(
+            "--controller mpc: iauv tune designs the PID cascade's gains (its step tests hold "
+            "the other axes with the cascade); leave --controller out"
+        )
+    if args.from_recording is not None:
+        given = [
+            f for f, v in (("--seed", args.seed), ("--profile", args.profile)) if v is not None
+        ]
+        if given:
+            return _err(
+                f"{' and '.join(given)}: for the simulator's step tests, not with "
+                "--from-recording (the recorded vehicle is the plant)"
+            )
+    args.seed = 0 if args.seed is None else args.seed
+    args.profile = "nominal" if args.profile is None else args.profile
     if args.seed < 0:
         return _err(f"--seed must be >= 0, is {args.seed}")
     if not (math.isfinite(args.latency) and args.latency >= 0):
         return _err(f"--latency must be finite and >= 0 [s], is {args.latency}")
     if not (math.isfinite(args.pose_factor) and args.pose_factor > 0):
         return _err(f"--pose-factor must be finite and > 0, is {args.pose_factor}")
+    if not 0.0 <= args.min_r2 <= 1.0:  # also false for NaN
+        return _err(f"--min-r2 must lie in [0, 1], is {args.min_r2}")
     if len(set(args.axes)) != len(args.axes):
         return _err(f"--axes lists an axis twice: {args.axes}")
     bws = _bandwidths(args)
@@ -164,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
     problem = _out_problem(out)
     if problem is not None:
         return _err(problem)
-    cfg = config_from_args(args)
+    # the cascade holds the other axes in the step tests, whatever back end the base selects
+    cfg = config_from_args(args, {"control": {"backend": "pid"}})
     if cfg is None:
         return 2
 
@@ -197,10 +219,13 @@ def run(args: argparse.Namespace) -> int:
         except (ValueError, ConfigError) as err:
             return _err(f"--from-recording {args.from_recording}: {err}")
         d0 = next(iter(data.values()))
+        spans = d0.info["spans_s"]
         provenance |= {
             "data": f"recording {args.from_recording} ({rec.source} run)",
             "sha256": d0.info["sha256"],
             "velocity": args.velocity_source,
+            "used": f"{sum(b - a for a, b in spans):.1f} s of free flight in {len(spans)} "
+            f"stretch(es), phases {', '.join(d0.info['excluded_phases'])} left out",
         }
     else:
         from ..runtime.backends import load_backend

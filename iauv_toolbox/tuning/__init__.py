@@ -12,7 +12,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from .closed_loop import PoseStepTrace, run_pose_step
-from .data import Segment, StepTestData, file_sha256, step_data_from_recording
+from .data import (
+    CONTACT_PHASES,
+    Segment,
+    StepTestData,
+    file_sha256,
+    free_flight_spans,
+    step_data_from_recording,
+)
 from .design import AxisDesign, DesignError, DesignSpec, LoopReport, design_axis, design_table
 from .identification import AxisModel, identify_axis
 from .overlay import overlay_dict, overlay_text, write_overlay
@@ -48,6 +55,7 @@ def design(
 
 
 __all__ = [
+    "CONTACT_PHASES",
     "DEFAULT_BANDWIDTH_RAD_S",
     "DEFAULT_PLANS",
     "AxisDesign",
@@ -63,6 +71,7 @@ __all__ = [
     "design_axis",
     "design_table",
     "file_sha256",
+    "free_flight_spans",
     "identify",
     "identify_axis",
     "overlay_dict",

@@ -12,11 +12,18 @@ request down is then accounted for). The output is what the vehicle senses: the 
 velocity moved from its mount point to the body origin with the AHRS rates,
 ``v_0 = v_dvl - omega x r_mount``, for surge, sway and heave; the AHRS yaw rate ``r`` for yaw.
 Or, with ``velocity_source="estimate"``, the EKF's body velocity.
+
+A recorded mission is only used where the vehicle flew free: the ticks of its contact
+phases (:data:`CONTACT_PHASES`: the push into the funnels, the docked hold, the end, the
+back-off from a jam) are left out, because the panel's reaction force, which no model of the
+free vehicle holds, balances the thrust there (a docked hold of 60 s at 40 N and 0 m/s
+explains none of a surge fit). The stretches in between become separate segments.
 """
 
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -35,6 +42,10 @@ if TYPE_CHECKING:
 AXIS_6DOF = {"surge": 0, "sway": 1, "heave": 2, "yaw": 5}
 
 VelocitySource = Literal["sensors", "estimate"]
+
+#: Mission phases (``iauv_toolbox.mission.outcomes.Phase`` values) in which the vehicle may
+#: touch the panel: left out of identification from a recording.
+CONTACT_PHASES = ("push", "docked", "done", "backoff")
 
 
 @dataclass(frozen=True)
@@ -165,11 +176,29 @@ def _unique_increasing(t: FloatArray, *cols: FloatArray) -> tuple[FloatArray, ..
     return (t[keep], *(c[order][keep] for c in cols))
 
 
+def free_flight_spans(
+    recording: Recording, exclude_phases: Collection[str] = CONTACT_PHASES
+) -> list[tuple[float, float]]:
+    """(first, last) tick stamps [s] of each run of ticks whose phase is not in
+    ``exclude_phases``; the whole recording when it holds no phases."""
+    t = np.asarray(recording.phases.get("stamp_s", ()), dtype=np.float64)
+    if t.size == 0:
+        return [(-np.inf, np.inf)]
+    free = np.array([str(p) not in exclude_phases for p in recording.phases["phase"]])
+    cuts = np.flatnonzero(np.diff(free.astype(np.int8))) + 1
+    return [
+        (float(t[run[0]]), float(t[run[-1]]))
+        for run in np.split(np.arange(t.size), cuts)
+        if free[run[0]]
+    ]
+
+
 def step_data_from_recording(
     recording: Recording,
     axis: str,
     velocity_source: VelocitySource = "sensors",
     t_range_s: tuple[float, float] | None = None,
+    exclude_phases: Collection[str] = CONTACT_PHASES,
 ) -> StepTestData:
     """:class:`StepTestData` of ``axis`` from a recording of ``iauv dock --record``.
 
@@ -183,11 +212,15 @@ def step_data_from_recording(
         DVL/AHRS measurements (default) or the EKF's recorded body velocity.
     t_range_s : (float, float), optional
         Only data stamped in ``[t0, t1]`` [s].
+    exclude_phases : collection of str
+        Mission phases left out (default :data:`CONTACT_PHASES`, where the panel pushes
+        back); each stretch between them is one segment.
 
     Raises
     ------
     ValueError
-        Unknown axis, or too little data (no commands, no velocities) in the recording.
+        Unknown axis, or too little data (no commands, no velocities, no free flight) in the
+        recording.
     """
     if axis not in AXES:
         raise ValueError(f"axis must be one of {AXES}, is {axis!r}")
@@ -212,12 +245,23 @@ def step_data_from_recording(
     v_t, v = v_t[fin], v[fin]
     lo = max(u_t[0], v_t[0]) if t_range_s is None else max(t_range_s[0], u_t[0], v_t[0])
     hi = min(u_t[-1], v_t[-1]) if t_range_s is None else min(t_range_s[1], u_t[-1], v_t[-1])
-    ku = (u_t >= lo) & (u_t <= hi)
-    kv = (v_t >= lo) & (v_t <= hi)
+    segments, spans = [], []
+    for a, b in free_flight_spans(recording, exclude_phases):
+        a, b = max(a, lo), min(b, hi)
+        ku = (u_t >= a) & (u_t <= b)
+        kv = (v_t >= a) & (v_t <= b)
+        if np.count_nonzero(ku) >= 2 and np.count_nonzero(kv) >= 3:
+            segments.append(Segment(u_t[ku], u[ku], v_t[kv], v[kv]))
+            spans.append((float(u_t[ku][0]), float(u_t[ku][-1])))
+    if not segments:
+        raise ValueError(
+            f"{recording.path}: no stretch of free flight to identify from (phases "
+            f"{', '.join(exclude_phases)} left out)"
+        )
     digest = file_sha256(recording.path)
     return StepTestData(
         axis=axis,
-        segments=(Segment(u_t[ku], u[ku], v_t[kv], v[kv]),),
+        segments=tuple(segments),
         source=f"recording {recording.path} (sha256 {digest[:16]})",
         actuator_lag_s=max(t.time_constant_s for t in cfg.vehicle.thrusters),
         control_period_s=1.0 / cfg.control.rate_hz,
@@ -225,5 +269,7 @@ def step_data_from_recording(
             "recording": str(recording.path),
             "sha256": digest,
             "velocity_source": velocity_source,
+            "excluded_phases": list(exclude_phases),
+            "spans_s": spans,
         },
     )

@@ -65,6 +65,22 @@ def test_dock_out_holding_a_report_is_refused_unless_force(tmp_path: Path) -> No
     assert snapshot(tmp_path) == before and r.out == ""
 
 
+def test_sim_demo_out_that_is_a_file_is_refused_and_kept(tmp_path: Path) -> None:
+    f = tmp_path / "results.txt"
+    f.write_text("precious")
+    r = run_cli("sim-demo", "--out", f)
+    assert_one_line_error(r, "--out", "not a folder")
+    assert f.read_text() == "precious" and r.out == ""
+
+
+def test_sim_demo_out_holding_a_summary_is_refused_unless_force(tmp_path: Path) -> None:
+    (tmp_path / "summary.json").write_text('{"simulated_s": 60.0}')
+    before = snapshot(tmp_path)
+    r = run_cli("sim-demo", "--out", tmp_path)
+    assert_one_line_error(r, "--out", "summary.json", "--force")
+    assert snapshot(tmp_path) == before and r.out == ""
+
+
 def test_dock_out_below_a_file_is_refused(tmp_path: Path) -> None:
     """A place nobody can write, root included (the tests run as root in CI): below a file."""
     (tmp_path / "afile").write_text("x")
@@ -74,9 +90,25 @@ def test_dock_out_below_a_file_is_refused(tmp_path: Path) -> None:
     assert snapshot(tmp_path) == before
 
 
+def test_replay_out_below_a_file_is_refused_before_the_recording_is_read(tmp_path: Path) -> None:
+    (tmp_path / "afile").write_text("x")
+    before = snapshot(tmp_path)
+    r = run_cli("replay", tmp_path / "run.mcap", "--out", tmp_path / "afile" / "cmp")
+    assert_one_line_error(r, "--out", "not writable")
+    assert snapshot(tmp_path) == before
+
+
 def test_dock_out_that_cannot_be_created_is_refused(tmp_path: Path) -> None:
     r = run_cli("dock", "--out", "/proc/iauv-no-such/run")
     assert_one_line_error(r, "--out", "not writable")
+
+
+def test_dock_record_where_no_folder_can_be_made_is_refused_before_the_mission(
+    tmp_path: Path,
+) -> None:
+    r = run_cli("dock", "--record", "/proc/iauv-no-such/run.mcap", "--out", tmp_path / "o")
+    assert_one_line_error(r, "--record", "not writable")
+    assert r.out == ""
 
 
 def test_dock_flag_out_of_range_names_the_flag_and_key(tmp_path: Path) -> None:

@@ -15,14 +15,24 @@ Compared quantities, with their tolerances:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from tuning_runs import plant_config, start_pose
 
 from iauv_toolbox.config import Config
-from iauv_toolbox.runtime.recording import read_recording
-from iauv_toolbox.tuning import AxisModel, StepPlan, identify_axis, step_data_from_recording
+from iauv_toolbox.control.allocation import Allocator
+from iauv_toolbox.runtime.recording import Recording, read_recording
+from iauv_toolbox.tuning import (
+    AxisModel,
+    StepPlan,
+    free_flight_spans,
+    identify_axis,
+    step_data_from_recording,
+)
 from iauv_toolbox.tuning.step_tests import run_step_tests
+from iauv_toolbox.types import BodyWrench
 from sim.plant import plant_vehicle
 from sim.trial import make_vehicle
 
@@ -116,3 +126,58 @@ def test_the_same_function_on_a_recorded_mission_gives_the_plant_within_10pct(
     check_damping(m, truth, 0.10)
     assert m.r2 >= 0.95, f"{axis}: R^2 {m.r2:.4f}"
     assert np.isfinite(m.delay_s)
+
+
+def _held_by_the_panel_after(rec: Recording, t_contact_s: float) -> Recording:
+    """``rec`` as if the vehicle had been seated from ``t_contact_s`` on: the ticks from then
+    are phase ``docked``, the thrusters push 40 N forward (the mission's push) and the DVL
+    measures 0 m/s (the panel's reaction balances the push, as in a docked hold)."""
+    phases = dict(rec.phases)
+    phases["phase"] = np.where(phases["stamp_s"] >= t_contact_s, "docked", phases["phase"])
+    dvl = dict(rec.measurements["dvl"])
+    dvl["velocity_m_s"] = np.where(
+        (dvl["stamp_s"] >= t_contact_s)[:, None], 0.0, dvl["velocity_m_s"]
+    )
+    cfg = rec.config()
+    push = Allocator(cfg.vehicle, cfg.control.allocation).allocate(
+        BodyWrench(40.0, 0.0, 0.0, 0.0, 0.0, 0.0), 0.0
+    )
+    cmd = dict(rec.commands)
+    cmd["setpoints"] = np.where(
+        (cmd["stamp_s"] >= t_contact_s)[:, None], push.setpoints, cmd["setpoints"]
+    )
+    return dataclasses.replace(
+        rec, phases=phases, commands=cmd, measurements={**rec.measurements, "dvl": dvl}
+    )
+
+
+def test_a_recording_is_identified_from_its_free_flight_only_not_while_held_by_the_panel(
+    recorded_run: object,
+) -> None:
+    """The last 8 s of the 30 s recorded mission turned into a docked hold: identification
+    leaves those ticks out (one segment ending before the contact) and surge still comes out
+    within 10 % of the plant with R^2 >= 0.95; fed the held stretch too (no phase left out),
+    the free-vehicle model cannot explain a pushing vehicle at rest and the fit falls below
+    the 0.9 R^2 that iauv tune demands."""
+    rec = read_recording(recorded_run)  # type: ignore[arg-type]
+    t_contact = float(rec.phases["stamp_s"][-1]) - 8.0
+    held = _held_by_the_panel_after(rec, t_contact)
+    assert free_flight_spans(held)[-1][1] < t_contact
+    data = step_data_from_recording(held, "surge")
+    assert all(seg.v_t_s[-1] < t_contact for seg in data.segments)
+    m = identify_axis(data)
+    truth = plant_truth(rec.config(), "surge")
+    assert m.mass == pytest.approx(truth[0], rel=0.10), f"M {m.mass:.1f}"
+    check_damping(m, truth, 0.10)
+    assert m.r2 >= 0.95, f"R^2 {m.r2:.4f}"
+    everything = identify_axis(step_data_from_recording(held, "surge", exclude_phases=()))
+    assert everything.r2 < 0.9, f"R^2 {everything.r2:.4f} with the held stretch in the fit"
+
+
+def test_a_recording_that_is_all_contact_is_refused_naming_the_file(
+    recorded_run: object,
+) -> None:
+    rec = read_recording(recorded_run)  # type: ignore[arg-type]
+    held = _held_by_the_panel_after(rec, -1.0)
+    with pytest.raises(ValueError, match="no stretch of free flight"):
+        step_data_from_recording(held, "surge")

@@ -143,13 +143,31 @@ def test_a_file_that_is_not_a_recording_is_one_line_naming_the_flag(tmp_path: Pa
         (["--seed", "-3"], "--seed"),
         (["--axes", "roll"], "--axes"),
         (["--pose-factor", "0"], "--pose-factor"),
+        (["--min-r2", "nan"], "--min-r2"),
+        (["--min-r2", "1.5"], "--min-r2"),
+        (["--min-r2", "-0.1"], "--min-r2"),
+        (["--controller", "mpc"], "--controller"),
     ],
 )
-def test_bad_flags_are_one_line_errors_naming_the_flag(
+def test_bad_flags_are_one_line_errors_naming_the_flag_before_any_step_test(
     tmp_path: Path, args: list[str], flag: str
 ) -> None:
     r = run_cli("tune", "--out", tmp_path / "o.yaml", *args)
     assert_one_line_error(r, flag)
+    assert "step tests" not in r.out
+    assert not (tmp_path / "o.yaml").exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "flag"), [(["--seed", "3"], "--seed"), (["--profile", "realistic"], "--profile")]
+)
+def test_simulator_flags_with_a_recording_are_refused_naming_them(
+    tmp_path: Path, args: list[str], flag: str
+) -> None:
+    r = run_cli(
+        "tune", "--out", tmp_path / "o.yaml", "--from-recording", tmp_path / "r.mcap", *args
+    )
+    assert_one_line_error(r, flag, "--from-recording")
     assert not (tmp_path / "o.yaml").exists()
 
 
