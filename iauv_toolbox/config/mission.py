@@ -172,6 +172,13 @@ class MissionConfig(StrictModel):
     estimator_init_timeout_s: float = Field(10.0, gt=0)
     """Abort if the EKF has not initialised (depth + USBL/GPS) by then [s]."""
 
+    los_handover_m: float = Field(2.5, gt=0)
+    """LOS pure pursuit (transit to the first search viewpoint, approach to the 2 m waypoint)
+    hands over to the holonomic pose controller this far from its waypoint [m]. Eq. 20 ramps
+    the surge down over the last ``control.guidance.los.approach_factor_m`` (4 m, the paper's)
+    to zero at the waypoint, so the last metres of LOS are the slowest of the mission (down to
+    0.06 m/s at 0.4 m); the pose controller covers them at its velocity limits and settles to
+    the waypoint's tolerance, as the align and search phases need anyway."""
     approach_distance_m: float = Field(2.0, gt=0)
     """Recovery / approach waypoint: centre-to-target distance in front of the panel [m] (§7: 2.0 m)."""
     predock_distance_m: float = Field(0.7, gt=0)

@@ -4,10 +4,12 @@ Phase 1 — find the panel: LOS to a viewpoint in front of the rough panel posit
 paper's future acoustic fix), then viewpoints around it (each with a yaw sweep) until the EKF
 has mapped the panel; ``ABORTED_NO_PANEL`` after ``search.max_waypoints`` viewpoints.
 
-Phase 2 — dock: LOS to the waypoint ``approach_distance_m`` (2.0 m) in front of the mapped panel,
-holonomic alignment there (this pose is kept as the recovery waypoint), holonomic homing along
-the docking axis to ``predock_distance_m`` (0.7 m) with a moving set-point; detection lost for
-``detection_lost_s`` -> back to the recovery waypoint and retry; settled at 0.7 m -> the final
+Phase 2 — dock: LOS to the waypoint ``approach_distance_m`` (2.0 m) in front of the mapped panel
+(LOS, here and in phase 1, hands over to the holonomic waypoint ``los_handover_m`` from its
+goal, where eq. 20's ramp would make it crawl), holonomic alignment there (this pose is kept as
+the recovery waypoint), holonomic homing along the docking axis to ``predock_distance_m``
+(0.7 m) with a moving set-point; detection lost for ``detection_lost_s`` -> back to the
+recovery waypoint and retry; settled at 0.7 m -> the final
 push (a force request: ``push_force_n`` along X, depth and yaw held). DOCKED is declared from
 what the vehicle senses — the panel's measured range and offset (camera, else EKF) at the
 seated distance of the layout, and the vehicle at rest — never from ground truth. A probe jammed
@@ -273,10 +275,14 @@ class DockingMission:
         goal: Goal | None = handler(inp, state, t)
         return goal
 
+    def _los_handover_m(self) -> float:
+        """Distance from an LOS goal at which the holonomic waypoint takes over [m]."""
+        return self.m.los_handover_m
+
     # --- phase 1
     def _step_transit(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         p, _ = self._viewpoints[0]
-        tol = self.m.tolerances.approach_position_m * 3
+        tol = self._los_handover_m()
         if np.linalg.norm((p - state.pose.position)[:2]) < tol:
             self.status.search_waypoints = 1
             self._look = 0
@@ -317,7 +323,7 @@ class DockingMission:
     def _step_approach(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         assert inp.panel is not None
         wp = self._approach_wp(inp.panel.pose)
-        tol = self.m.tolerances.approach_position_m * 3
+        tol = self._los_handover_m()
         if math.hypot(wp.north_m - state.pose.north_m, wp.east_m - state.pose.east_m) < tol:
             self._enter(Phase.ALIGN, t, "approach waypoint reached (LOS)")
             return wp

@@ -119,8 +119,16 @@ class RecordingVehicle:
 class FailingController:
     """The configured controller, which raises ``error`` at its ``k``-th step."""
 
-    def __init__(self, inner: Any, k: int, error: BaseException, calls: list[str]) -> None:
+    def __init__(
+        self,
+        inner: Any,
+        k: int,
+        error: BaseException,
+        calls: list[str],
+        phase: Callable[[], str] = lambda: "",
+    ) -> None:
         self.inner, self.k, self.error, self.calls = inner, k, error, calls
+        self.phase = phase
         self.name = inner.name
         self.steps = 0
 
@@ -130,6 +138,7 @@ class FailingController:
     def step(self, state: VehicleState, request: Request) -> BodyWrench:
         self.steps += 1
         if self.steps == self.k:
+            self.calls.append(f"phase {self.phase()}")
             self.calls.append("raise")
             raise self.error
         wrench: BodyWrench = self.inner.step(state, request)
@@ -165,7 +174,10 @@ def run_failing(
     vehicle = RecordingVehicle(sim, calls)
     runner = build_runner(cfg, vehicle)
     runner.mission = RecordingMission(cfg, calls)
-    runner.controller = FailingController(runner.controller, k, error, calls)
+    mission = runner.mission
+    runner.controller = FailingController(
+        runner.controller, k, error, calls, lambda: mission.status.phase.value
+    )
     logger = logging.getLogger("iauv_toolbox.runtime.loop")
     handler, level = ListHandler(calls), logger.level
     logger.addHandler(handler)
@@ -204,7 +216,9 @@ def test_an_exception_in_the_controller_stops_the_run_thrusters_neutral_first(
     assert stop is not None
     assert stop["kind"] == "exception"
     assert stop["message"] == "RuntimeError: solver blew up"
-    assert stop["where"] == "transit" and stop["stage"] == "controller"
+    # the phase of the tick that failed (1.25 s in: phase 1, transit or search by the start)
+    assert stop["where"] in ("transit", "search") and stop["stage"] == "controller"
+    assert calls[calls.index("raise") - 1] == f"phase {stop['where']}"
     assert stop["traceback"].startswith("Traceback") and ", in step" in stop["traceback"]
     assert "solver blew up" in stop["traceback"]
     # thrust was commanded before the fault, so a zero afterwards means something

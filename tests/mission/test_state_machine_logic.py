@@ -214,3 +214,29 @@ def test_docked_hold_holds_the_seated_lateral_position() -> None:
     goals2 = run(m2, 5000, 0.1, panel_seen=True)
     assert m2.status.outcome is Outcome.DOCKED
     assert all(g.hold_position_ne_m is None for g in goals2 if isinstance(g, ForceRequest))
+
+
+def test_los_hands_over_to_the_holonomic_waypoint_at_the_configured_distance() -> None:
+    """LOS (eq. 20 ramps its surge to zero at the waypoint) flies the approach only while the
+    2 m waypoint is farther than ``mission.los_handover_m``; nearer, the pose controller's
+    holonomic waypoint takes over (the align phase)."""
+    m = mission_with()
+    handover = m.cfg.mission.los_handover_m
+    wp_p, wp_yaw = pose_in_front_of(PANEL, m.cfg.mission.approach_distance_m)
+    panel = Landmark(PANEL)
+    t = 0.0
+    m.step(MissionInputs(t, VehicleState(t, NedPose(5.0, 4.0, 3.0)), None, None))
+    assert m.status.phase is Phase.TRANSIT
+    # mapped; the vehicle 0.3 m farther from the approach waypoint than the handover distance
+    t += 0.1
+    far = VehicleState(t, NedPose(wp_p[0] - handover - 0.3, wp_p[1], wp_p[2]))
+    goal = m.step(MissionInputs(t, far, panel, None))
+    assert m.status.phase is Phase.APPROACH
+    assert isinstance(goal, LosGoal)
+    # 0.3 m nearer than the handover distance: holonomic, facing the panel
+    t += 0.1
+    near = VehicleState(t, NedPose(wp_p[0] - handover + 0.3, wp_p[1], wp_p[2]))
+    goal = m.step(MissionInputs(t, near, panel, None))
+    assert m.status.phase is Phase.ALIGN
+    assert isinstance(goal, WaypointRequest)
+    assert goal.yaw_rad == pytest.approx(wp_yaw)
