@@ -250,3 +250,20 @@ def test_cold_solve_out_of_iterations_warm_starts_the_next_step() -> None:
         ctrl.step(VehicleState(0.05 * k, start, BodyTwist()), req)
         assert not ctrl.last.used_fallback, (k, ctrl.last.reason)
     assert ctrl.fallback_count == 1
+
+
+def test_a_failed_warm_step_from_an_unconverged_iterate_starts_cold_again() -> None:
+    """The unconverged iterate seeds one warm step only: if that fails as well, the plan is
+    dropped and the next step starts cold (kept, a failed plan could seed failure after
+    failure: a realistic-profile docking once fell back on half its steps)."""
+    ctrl, _ = _controller({"max_iterations": 1})  # cold SQP fails; warm RTI steps run one QP
+    x = np.array([8.0, 4.0, 2.5, 0.0, 0.0, 0.0, 0.0, 0.0])
+    req = WaypointRequest(10.5, 4.0, 3.0, 1.2)
+    ctrl.step(_state(0.0), req)
+    assert ctrl.last.used_fallback and ctrl._plan_unconverged
+    assert ctrl._warm_start(x, 0.05, "waypoint")[1] is not None  # the iterate seeds the next
+    ctrl.mcfg = ctrl.mcfg.model_copy(update={"fault_injection_after_steps": 1})
+    ctrl.step(_state(0.05), req)  # the warm step fails (fault injection)
+    assert ctrl.last.used_fallback
+    assert ctrl._plan is None and not ctrl._plan_unconverged
+    assert ctrl._warm_start(x, 0.1, "waypoint")[1] is None  # cold again

@@ -130,6 +130,7 @@ class MpcController:
         self._plan: MpcSolution | None = None
         self._plan_stamp: float | None = None
         self._plan_mode = ""
+        self._plan_unconverged = False  # the plan is a cold solve's unconverged iterate
         self._last_x: FloatArray | None = None
         self._last_stamp: float | None = None
         self._f_cmd = np.zeros(n)
@@ -252,11 +253,15 @@ class MpcController:
             # real-time iteration's do. Cold, every step would restart from the same guess and
             # fail again: a cold waypoint 2.5 m away and turned fell back for 2 s on end.
             # A non-finite iterate is forgotten.
+            # Only a cold solve's iterate, and only once: if the warm step from it fails too,
+            # the plan is dropped and the next step starts cold again (kept, a failed plan
+            # could seed failure after failure).
             finite = sol is not None and bool(np.all(np.isfinite(sol.w)))
-            if sol is not None and finite and reason.startswith("solver status"):
+            if sol is not None and not finite or self._plan_unconverged:
+                self._plan, self._plan_unconverged = None, False
+            elif sol is not None and lam0 is None and reason.startswith("solver status"):
                 self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
-            elif sol is not None and not finite:
-                self._plan = None
+                self._plan_unconverged = True
         else:
             assert sol is not None
             if self.last is not None and self.last.used_fallback:
@@ -266,6 +271,7 @@ class MpcController:
             wrench[self._unallocated] = 0.0  # e.g. roll K: unactuated, the allocator ignores it
             self._track_fallback(wrench)
             self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
+            self._plan_unconverged = False
         self._f_cmd = forces.copy()
         self._last_x, self._last_stamp = x, stamp
         self.last = MpcStepInfo(
