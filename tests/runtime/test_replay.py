@@ -64,9 +64,12 @@ def test_replay_of_an_mpc_run_is_exact_too(tmp_path: Path) -> None:
 def test_a_changed_gain_makes_the_replay_report_where_commands_differ(
     recorded: Recorded, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Open loop: the estimates (sensor-driven) stay identical, the commands do not."""
+    """Open loop: the estimates (sensor-driven) stay identical, the commands do not. The surge
+    gain is lowered: the recording starts 1 m from its first waypoint, where the default
+    gain's surge force is at the allocator's limit, and a higher one would be clipped to the
+    same commands."""
     overlay = tmp_path / "gain.yaml"
-    overlay.write_text("control:\n  velocity:\n    gains:\n      surge:\n        kp: 400.0\n")
+    overlay.write_text("control:\n  velocity:\n    gains:\n      surge:\n        kp: 100.0\n")
     out = tmp_path / "cmp"
     rc = main(["replay", str(recorded[0]), "--config", str(overlay), "--out", str(out)])
     assert rc == 1

@@ -55,6 +55,11 @@ SHORT_MISSION_YAML = """\
 mission:
   timeout_s: 30.0
   hold_s: 0.0
+  # LOS all the way down eq. 20's ramp (the handover of earlier versions): surge then sweeps
+  # its whole speed range, which telling linear from quadratic damping needs; with the
+  # default 2.5 m handover the pose loop holds the surge limit and then stops, and the fitted
+  # damping split drifts (38 % off at half the top speed)
+  los_handover_m: 0.45
 vehicle:
   camera:
     rate_hz: 2.0
