@@ -287,8 +287,9 @@ class MavlinkVehicle:
         Raises
         ------
         LinkError
-            Nothing (or not everything) heard, or arming refused, within
-            ``mavlink.link_timeout_s`` of wall time; the message says what was missing.
+            Nothing (or not everything) heard within ``mavlink.link_timeout_s`` of wall time,
+            or arming not accepted within as long again after that; the message says what was
+            missing.
         """
         if self.camera is not None:
             self.camera.start()
@@ -308,6 +309,10 @@ class MavlinkVehicle:
         self._last_reading.clear()  # freshness counts from the start of the mission
         for m in sink:
             self._note_reading(m)
+        # arming has a window of its own: shared with the wait above, boards that came up late
+        # (a loaded machine) left it a second or two, and over a lossy link (one try a second,
+        # each lost one time in three at 20 % loss each way) that sometimes was not enough
+        deadline = time.monotonic() + self.m.link_timeout_s
         next_try = 0.0
         while not self._ack_armed:
             if time.monotonic() >= next_try:

@@ -154,11 +154,13 @@ def test_killed_companion_leaves_neutral_thrusters_and_a_new_one_docks(tmp_path:
     assert b["docked"] is True and b["false_docked"] is False
 
 
-def _impostor(port: int, kind: str, key: bytes | None, frames: list[bytes], seconds: float,
+def _impostor(port: int, kind: str, key: bytes | None, inbox: Any, seconds: float,
               out: Any) -> None:  # fmt: skip
     """An impostor process: HEARTBEAT + a distinctive RC override (every thruster at +0.77) at
-    20 Hz for ``seconds`` (or the captured signed ``frames`` sent again); puts into ``out``
-    how many messages (bytes for the replay) it received back."""
+    20 Hz for ``seconds`` (or the captured signed frames sent again), from when the frames
+    arrive in ``inbox`` (it is started early, so its start-up does not compete with the real-time
+    run); puts into ``out`` how many messages (bytes for the replay) it received back."""
+    frames: list[bytes] = inbox.get(timeout=120)
     got = 0
     end = time.monotonic() + seconds
     if kind == "replay":
@@ -222,19 +224,26 @@ def test_impostors_move_no_thruster_and_hear_nothing(tmp_path: Path) -> None:
 
     def attack(boards: subprocess.Popen, dock: subprocess.Popen) -> None:
         tlog = tmp_path / "dock" / "link.tlog"
+        # the impostors start now (interpreter start-up and imports: CPU that, paid during the
+        # real-time run on a loaded machine, once starved the boards into a stale attitude)
+        # and wait for their frames
+        ctx = multiprocessing.get_context("spawn")
+        q = ctx.Queue()
+        inboxes = [ctx.Queue() for _ in range(4)]
+        procs = [
+            ctx.Process(target=_impostor, args=(port, k, kk, inbox, 4.0, q))
+            for (k, kk), inbox in zip((("unsigned", None), ("other_key", os.urandom(32)),
+                                       ("replay", None), ("second_sender", key)), inboxes,
+                                      strict=True)
+        ]  # fmt: skip
+        for p in procs:
+            p.start()
         # the companion is connected, armed, pinned and commanding once its log holds commands
         assert wait_until(lambda: tlog.exists() and len(_signed_overrides(tlog)) >= 5, 60.0)
         time.sleep(1.0)
         frames = _signed_overrides(tlog)
-        ctx = multiprocessing.get_context("spawn")
-        q = ctx.Queue()
-        procs = [
-            ctx.Process(target=_impostor, args=(port, k, kk, frames, 4.0, q))
-            for k, kk in (("unsigned", None), ("other_key", os.urandom(32)),
-                          ("replay", None), ("second_sender", key))
-        ]  # fmt: skip
-        for p in procs:
-            p.start()
+        for inbox in inboxes:
+            inbox.put(frames)
         for _ in procs:
             kind, n = q.get(timeout=60)
             got[kind] = n
