@@ -1490,7 +1490,8 @@ mavlink:
   # convention of ArduSub's failsafes (REFERENCE §5); 3 would end a mission on a link losing
   # 20 % of its packets about once per half minute [s].
   board_heartbeat_timeout_s: 5.0
-  # Wait this long (wall) for every board's first heartbeat and for arming before giving up [s].
+  # Wait this long (wall) for every board's first heartbeat, and as long again after that
+  # for arming, before giving up [s].
   link_timeout_s: 10.0
   # TIMESYNC exchanges per second per board for the clock offset (0 = off) [Hz].
   timesync_hz: 1.0

@@ -257,7 +257,8 @@ class MavlinkConfig(StrictModel):
     convention of ArduSub's failsafes (REFERENCE §5); 3 would end a mission on a link losing
     20 % of its packets about once per half minute [s]."""
     link_timeout_s: float = Field(10.0, gt=0)
-    """Wait this long (wall) for every board's first heartbeat and for arming before giving up [s]."""
+    """Wait this long (wall) for every board's first heartbeat, and as long again after that
+    for arming, before giving up [s]."""
     timesync_hz: float = Field(1.0, ge=0, le=10)
     """TIMESYNC exchanges per second per board for the clock offset (0 = off) [Hz]."""
     reboot_jump_s: float = Field(1.0, gt=0)
