@@ -11,7 +11,6 @@ from pathlib import Path
 
 from ..config import Config
 from ..config.plant import PROFILE_NAMES
-from ..runtime.outputs import folder_problem
 from ._common import add_config_args, add_perturbation_args, check_out_dir, config_from_args
 from ._progress import ProgressLine
 
@@ -162,12 +161,6 @@ def run(args: argparse.Namespace) -> int:
             check_record_path(args.record)
         except RecordingError as err:
             print(f"iauv dock: --record {err}", file=sys.stderr)
-            return 2
-        # its folder made and a file tried in it now, not found when the recorder opens
-        rec_dir = Path(args.record).parent
-        problem = folder_problem(rec_dir if str(rec_dir) else Path("."))
-        if problem is not None:
-            print(f"iauv dock: --record {args.record}: folder {problem}", file=sys.stderr)
             return 2
     from ..runtime.backends import load_backend
 

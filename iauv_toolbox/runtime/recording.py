@@ -33,7 +33,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
@@ -246,10 +245,13 @@ def _request_dict(request: Request) -> dict[str, Any]:
 def check_record_path(path: str | Path) -> Path:
     """``path`` if a new recording may be written there, else :class:`RecordingError`.
 
-    A recording never overwrites anything: the file must not exist, and its folder (or the
-    nearest existing ancestor, when the folders are still to be made) must be a writable
-    directory. Call it before the mission runs.
+    A recording never overwrites anything: the file must not exist, and its folder must take a
+    file: it is created now and probed with a file written and removed
+    (:func:`~iauv_toolbox.runtime.outputs.folder_problem`; permission bits say nothing when
+    running as root, and ``/proc`` refuses files to anyone). Call it before the mission runs.
     """
+    from .outputs import folder_problem
+
     p = Path(path)
     if p.exists() or p.is_symlink():
         raise RecordingError(f"{p}: already exists (a recording never overwrites a file)")
@@ -261,8 +263,9 @@ def check_record_path(path: str | Path) -> Path:
         anc = anc.parent
     if not anc.is_dir():
         raise RecordingError(f"{p}: cannot be created ({anc} is not a directory)")
-    if not os.access(anc, os.W_OK | os.X_OK):
-        raise RecordingError(f"{p}: cannot be created ({anc} is not writable)")
+    problem = folder_problem(parent)
+    if problem is not None:
+        raise RecordingError(f"{p}: cannot be created (its folder {parent} is {problem})")
     return p
 
 

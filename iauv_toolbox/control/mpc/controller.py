@@ -257,9 +257,9 @@ class MpcController:
             # the plan is dropped and the next step starts cold again (kept, a failed plan
             # could seed failure after failure).
             finite = sol is not None and bool(np.all(np.isfinite(sol.w)))
-            if sol is not None and not finite or self._plan_unconverged:
+            if self._plan_unconverged or (sol is not None and not finite):
                 self._plan, self._plan_unconverged = None, False
-            elif sol is not None and lam0 is None and reason.startswith("solver status"):
+            elif finite and lam0 is None and reason.startswith("solver status"):
                 self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
                 self._plan_unconverged = True
         else:
