@@ -135,8 +135,16 @@ def run_over_link(
     with open(tmp / "boards.err", "w") as be, open(tmp / "dock.err", "w") as de:
         mid = middle(boards_port, udp) if middle is not None else None
         boards = subprocess.Popen(b_cmd, env=env, stdout=subprocess.DEVNULL, stderr=be)
-        dock = subprocess.Popen(d_cmd, env=env, stdout=subprocess.DEVNULL, stderr=de)
+        procs: list[subprocess.Popen] = [boards] + ([mid] if mid is not None else [])
         try:
+            # the companion starts once the boards are on the link, as on the vehicle (boards
+            # powered, then the companion's mission): started side by side, the boards'
+            # start-up (MuJoCo, the renderer, numba caches) under a loaded suite once outlasted
+            # the companion's mavlink.link_timeout_s wait for their first heartbeats
+            if not wait_until(lambda: boards.poll() is not None or _sending(tmp / "boards"), 180):
+                raise AssertionError("the boards sent nothing within 180 s of their start")
+            dock = subprocess.Popen(d_cmd, env=env, stdout=subprocess.DEVNULL, stderr=de)
+            procs.insert(0, dock)
             if on_running is not None:
                 on_running(boards, dock)
             dock_rc = dock.wait(timeout=timeout_s)
@@ -146,7 +154,7 @@ def run_over_link(
                 boards.send_signal(signal.SIGTERM)  # writes its report and exits
                 boards_rc = boards.wait(timeout=30)
         finally:
-            for p in (dock, boards) + ((mid,) if mid is not None else ()):
+            for p in procs:
                 if p.poll() is None:
                     p.send_signal(signal.SIGTERM)
                     try:
@@ -162,6 +170,12 @@ def run_over_link(
         (tmp / "dock.err").read_text(),
         (tmp / "boards.err").read_text(),
     )
+
+
+def _sending(out: Path) -> bool:
+    """The boards of :func:`run_over_link` have sent (their ``link.tlog`` holds data)."""
+    tlog = out / "link.tlog"
+    return tlog.exists() and tlog.stat().st_size > 0
 
 
 def wait_until(pred: Any, timeout_s: float, poll_s: float = 0.05) -> bool:
