@@ -300,6 +300,35 @@ class ContactHoldConfig(StrictModel):
     """Bound on the contact-hold yaw moment [N m]."""
 
 
+class PitchHoldConfig(StrictModel):
+    """Pitch levelling with the heave pair (both back ends; :mod:`iauv_toolbox.control.pitch_hold`).
+
+    Roll and pitch are otherwise left to the metacentric stability (W h = 961 N x 0.05 m =
+    48 N m/rad), which a trim error of a few millimetres tilts by degrees; each degree puts the
+    bottom probe, 0.65 m below the side ones, 1.1 cm behind them. Pitch dynamics with the
+    configured vehicle: 8 kg m^2, 130 N m s/rad, 48 N m/rad (over-damped, ~2.7 s). With these
+    gains, the 0.2 s thruster lag and 0.1 s of latency: crossover ~1.5 rad/s, phase margin
+    ~55 deg; the integral removes the trim's tilt in a few seconds.
+    """
+
+    enabled: bool = False
+    """Level the vehicle with the heave pair's differential thrust (false: pitch passive, as
+    in the paper; the M row is then requested as zero). Off by default: on the hard profile
+    (PID, seeds 3001, 3003, 3007) it turned an ABORTED_RETRIES trial and a one-jam trial
+    into clean dockings, but seed 3003, levelled, rested with its port probe 18 mm short in
+    its bore (yawed 1.5 deg, no jam seen) and was declared DOCKED falsely: the camera cannot
+    tell a side probe 1-2 cm short under the hard profile's calibration errors, so levelling
+    waits for a seating check that can [-]."""
+    gains: PidGains = PidGains(kp=200.0, ti_s=2.0, integral_limit=15.0)
+    """kp [N m/rad], ti_s [s], td_s [s] (on the measured pitch rate), integral_limit [N m]:
+    a 4 mm trim error (3.8 N m) is inside the integral's bound."""
+    max_moment_nm: float = Field(20.0, gt=0)
+    """Bound on the levelling moment (before the allocator's own limits; it saturates last,
+    after yaw, surge, sway and heave) [N m]."""
+    setpoint_deg: float = Field(0.0, ge=-10.0, le=10.0)
+    """Pitch held [deg]; 0 for a panel that stands level (horizontal funnel axes)."""
+
+
 class ControlConfig(StrictModel):
     """Controllers."""
 
@@ -325,3 +354,14 @@ class ControlConfig(StrictModel):
     """The MPC back end."""
     contact_hold: ContactHoldConfig = ContactHoldConfig()
     """Sway hold while docked (both back ends)."""
+    pitch_hold: PitchHoldConfig = PitchHoldConfig()
+    """Pitch levelling with the heave pair (both back ends)."""
+
+    @model_validator(mode="after")
+    def _pitch_hold_needs_m(self) -> ControlConfig:
+        if self.pitch_hold.enabled and "m" not in self.allocation.allocated_axes:
+            raise ValueError(
+                "control.pitch_hold.enabled: the levelling moment needs 'm' in "
+                f"control.allocation.allocated_axes {list(self.allocation.allocated_axes)}"
+            )
+        return self

@@ -1243,6 +1243,34 @@ control:
     max_force_n: 80.0
     # Bound on the contact-hold yaw moment [N m].
     max_moment_nm: 40.0
+  # Pitch levelling with the heave pair (both back ends).
+  pitch_hold:
+    # Level the vehicle with the heave pair's differential thrust (false: pitch passive, as
+    # in the paper; the M row is then requested as zero). Off by default: on the hard profile
+    # (PID, seeds 3001, 3003, 3007) it turned an ABORTED_RETRIES trial and a one-jam trial
+    # into clean dockings, but seed 3003, levelled, rested with its port probe 18 mm short in
+    # its bore (yawed 1.5 deg, no jam seen) and was declared DOCKED falsely: the camera cannot
+    # tell a side probe 1-2 cm short under the hard profile's calibration errors, so levelling
+    # waits for a seating check that can [-].
+    enabled: false
+    # kp [N m/rad], ti_s [s], td_s [s] (on the measured pitch rate), integral_limit [N m]:
+    # a 4 mm trim error (3.8 N m) is inside the integral's bound.
+    gains:
+      # Proportional gain [loop output unit per error unit, see the module docstring].
+      kp: 200.0
+      # Integral time [s]; 0 disables the integral term.
+      ti_s: 2.0
+      # Derivative time [s] (the derivative acts on the measurement, not the error).
+      td_s: 0.0
+      # Bound on the magnitude of the integral term [loop output unit].
+      integral_limit: 15.0
+      # Back-calculation anti-windup tracking time [s]; null = ``ti_s``.
+      tracking_time_s: null
+    # Bound on the levelling moment (before the allocator's own limits; it saturates last,
+    # after yaw, surge, sway and heave) [N m].
+    max_moment_nm: 20.0
+    # Pitch held [deg]; 0 for a panel that stands level (horizontal funnel axes).
+    setpoint_deg: 0.0
 # The docking mission.
 mission:
   rough_fix:

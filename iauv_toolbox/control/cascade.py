@@ -2,8 +2,8 @@
 
     waypoint --pose PID (eq. 16-17)--> nu' --velocity PID + Model(nu') (eq. 18)--> tau'
 
-Four degrees of freedom are controlled (surge, sway, heave, yaw); roll and pitch are passive,
-so K and M of the produced wrench are zero. Requests:
+Four degrees of freedom are controlled (surge, sway, heave, yaw); roll is passive (K is zero)
+and pitch is levelled by :mod:`.pitch_hold` (M; zero when ``control.pitch_hold`` is off). Requests:
 
 * :class:`WaypointRequest`: full cascade (holonomic motion mode).
 * :class:`VelocityRequest`: the velocity loop on the requested body velocity; heave and/or yaw
@@ -53,6 +53,7 @@ from .allocation import Allocator
 from .contact_hold import ContactHold
 from .feedforward import AXES_6DOF, FeedForward
 from .pid import Pid, PidParameters
+from .pitch_hold import PitchHold
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -259,6 +260,7 @@ class PidCascadeController:
             )
         )
         self.contact_hold = ContactHold(c.contact_hold, c.max_dt_s)
+        self.pitch_hold = PitchHold(c.pitch_hold, c.max_dt_s)
         for a in (self.wrench_min, self.wrench_max, self.velocity_limit):
             a.flags.writeable = False  # copied as floats below
         self._wrench_min = self.wrench_min.tolist()
@@ -273,6 +275,7 @@ class PidCascadeController:
         self.pose_pid.reset()
         self.velocity_pid.reset()
         self.contact_hold.reset()
+        self.pitch_hold.reset()
         self._last = self._last_raw = None
 
     # ------------------------------------------------------------------ helpers
@@ -347,7 +350,7 @@ class PidCascadeController:
         return s
 
     def step(self, state: VehicleState, request: Request) -> BodyWrench:
-        """Body wrench for ``request`` at ``state.stamp_s`` (K and M are zero).
+        """Body wrench for ``request`` at ``state.stamp_s`` (K is zero, M levels the pitch).
 
         Raises
         ------
@@ -416,7 +419,7 @@ class PidCascadeController:
                 )
             ]
         x_n, y_n, z_n, n_nm = tau4
-        wrench = (x_n, y_n, z_n, 0.0, 0.0, n_nm)
+        wrench = (x_n, y_n, z_n, 0.0, self.pitch_hold.moment(state), n_nm)
         self._last = None
         self._last_raw = (mode, pose_active, vel_active, e_pose, nu_d, nu, ff, wrench)
         return BodyWrench(*wrench)

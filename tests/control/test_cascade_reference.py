@@ -60,6 +60,7 @@ class ReferenceCascade:
         self.vel = PidState.zero(4)
         self.sway = PidState.zero(1)
         self.yaw = PidState.zero(1)
+        self.pitch = PidState.zero(1)
         self.hold_active = False
 
     def _reset_hold(self) -> None:
@@ -148,14 +149,27 @@ class ReferenceCascade:
         )
         self.vel = _partial_reset(self.vel, ~vel_m)
         tau = np.where(vel_m, tau, np.clip(open_loop, c.wrench_min, c.wrench_max))
+        # pitch levelling: M = PID(theta_sp - theta), derivative on q cos(phi) - r sin(phi)
+        theta_rate = t.q_rad_s * math.cos(p.roll_rad) - t.r_rad_s * math.sin(p.roll_rad)
+        m = np.zeros(1)
+        if c.pitch_hold.enabled:
+            m, self.pitch, _ = pid_update(
+                c.pitch_hold.pid.params,
+                self.pitch,
+                st.stamp_s,
+                np.array([c.pitch_hold.setpoint_rad - p.pitch_rad]),
+                np.zeros(1),
+                np.array([theta_rate]),
+            )
         return {
-            "wrench": np.array([tau[0], tau[1], tau[2], 0.0, 0.0, tau[3]]),
+            "wrench": np.array([tau[0], tau[1], tau[2], 0.0, float(m[0]), tau[3]]),
             "pose_error": e_pose,
             "desired_velocity": nu_d,
             "velocity_error": np.where(vel_m, nu_d - nu, 0.0),
             "feedforward": ff,
             "pose_integral": self.pose.integral,
             "velocity_integral": self.vel.integral,
+            "pitch_integral": self.pitch.integral,
         }
 
 
@@ -200,7 +214,22 @@ _POSE_INTEGRATORS = {
 """Pose loops with integrators (the default has none), so that their resets are observable."""
 
 
-@pytest.mark.parametrize("overrides", [None, _POSE_INTEGRATORS], ids=["default", "pose-integral"])
+_PITCH_HOLD = {
+    "control": {
+        "pitch_hold": {
+            "enabled": True,
+            "gains": {"kp": 200.0, "ti_s": 2.0, "td_s": 0.3, "integral_limit": 15.0},
+        }
+    }
+}
+"""Pitch levelling on (off by default), with a derivative on the measured pitch rate."""
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [None, _POSE_INTEGRATORS, _PITCH_HOLD],
+    ids=["default", "pose-integral", "pitch-hold"],
+)
 def test_cascade_equals_the_numpy_reference_over_900_steps_to_1e_12(
     overrides: dict[str, object] | None,
 ) -> None:
@@ -219,6 +248,7 @@ def test_cascade_equals_the_numpy_reference_over_900_steps_to_1e_12(
             "feedforward": last.feedforward,
             "pose_integral": ctrl.pose_pid.state.integral,
             "velocity_integral": ctrl.velocity_pid.state.integral,
+            "pitch_integral": ctrl.pitch_hold.pid.state.integral,
         }
         for name, want in r.items():
             np.testing.assert_allclose(got[name], want, rtol=0, atol=TOL, err_msg=f"{name} @ {k}")

@@ -216,7 +216,14 @@ class MpcController:
         reason = ""
         try:
             sol = self.problem.solve(
-                x, target, self.disturbance, self._f_cmd, w0, lam0, force_fixed_override=override
+                x,
+                target,
+                self.disturbance,
+                self._f_cmd,
+                w0,
+                lam0,
+                force_fixed_override=override,
+                row_values=self._row_values(pid_wrench),
             )
         except RuntimeError as err:  # CasADi raises on e.g. NaN in evaluation
             sol, reason = None, f"solver error: {err}"
@@ -267,7 +274,7 @@ class MpcController:
             if self.last is not None and self.last.used_fallback:
                 log.info("MPC solves again at t=%.3f s after a PID fallback", stamp)
             forces = np.clip(forces, self.params.force_min_n, self.params.force_max_n)
-            wrench = self.params.tam @ forces  # M is zero by constraint where allocated
+            wrench = self.params.tam @ forces  # M: the levelling moment, by constraint
             wrench[self._unallocated] = 0.0  # e.g. roll K: unactuated, the allocator ignores it
             self._track_fallback(wrench)
             self._plan, self._plan_stamp, self._plan_mode = sol, stamp, target.mode
@@ -286,6 +293,13 @@ class MpcController:
         return BodyWrench.from_array(wrench)
 
     # ------------------------------------------------------------------ helpers
+    def _row_values(self, pid_wrench: BodyWrench) -> FloatArray:
+        """The unmodelled allocated rows' wrench for the plan: the pitch levelling moment of
+        the fallback's :class:`~iauv_toolbox.control.pitch_hold.PitchHold` (stepped with it
+        every step, so its integral carries over a switch) on M, zero on any other row."""
+        w = pid_wrench.as_array()
+        return np.array([w[WRENCH_AXES.index(a)] if a == "m" else 0.0 for a in self.zero_row_names])
+
     def _warm_start(
         self, x: FloatArray, stamp: float, mode: str
     ) -> tuple[FloatArray, FloatArray | None]:

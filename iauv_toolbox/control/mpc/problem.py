@@ -156,7 +156,8 @@ class MpcProblem:
     cfg : MpcConfig
         Horizon, step, weights, solver and caps.
     velocity_limit : (4,) bounds on |u|, |v|, |w|, |r| [m/s, rad/s].
-    zero_rows : (m, n) allocation-matrix rows whose wrench must be zero (e.g. pitch M).
+    zero_rows : (m, n) allocation-matrix rows the model leaves out, whose wrench is held at a
+        given value, zero unless :meth:`solve` is told otherwise (e.g. pitch M).
     """
 
     def __init__(
@@ -205,7 +206,7 @@ class MpcProblem:
             g.append(F(x_k, f_k, d) - x_next)  # x_{k+1} = F(x_k, f_k, d)
             path = [ca.mtimes(fixed_rows, f_k)]
             if zr is not None:
-                path.append(ca.mtimes(zr, f_k))  # unmodelled allocated rows (pitch) = 0
+                path.append(ca.mtimes(zr, f_k))  # unmodelled allocated rows (pitch M) = given
             g.append(ca.vertcat(*path))
             res += [sq_r * f_k, sq_dr * (f_k - f_last)]
             c = sq_term if k == N - 1 else 1.0
@@ -271,6 +272,8 @@ class MpcProblem:
         stages = np.arange(N)[:, None]
         self._velocity_index = stages * self.stage + nu + 4 + np.arange(4)
         self._fixed_index = stages * self._stage_g + N_STATE + np.arange(3)
+        # (N, m) indices of the unmodelled allocated rows (pitch M) in g
+        self._row_index = stages * self._stage_g + N_STATE + 3 + np.arange(n_path - 3)
 
     def _make_solver(self, nlp: dict[str, ca.SX], hess: ca.Function) -> ca.Function:
         c = self.cfg
@@ -400,12 +403,15 @@ class MpcProblem:
         w0: FloatArray,
         lam0: FloatArray | None = None,
         force_fixed_override: FloatArray | None = None,
+        row_values: FloatArray | None = None,
     ) -> MpcSolution:
         """Solve from state ``x0`` (8,) for ``target`` with disturbance ``d_hat`` (4,).
 
         ``w0`` is the initial guess (``initial_guess`` or ``shifted``), ``lam0`` the
         multipliers (g then x) to start from. ``force_fixed_override`` replaces the X / Y / N
-        equality (NaN = free; used for fault injection).
+        equality (NaN = free; used for fault injection). ``row_values`` (m,) sets the wrench
+        of the unmodelled allocated rows (``zero_rows``, e.g. the pitch levelling moment M) at
+        every stage [N m]; zero when omitted.
         """
         p = np.concatenate(
             [
@@ -433,6 +439,8 @@ class MpcProblem:
         free = np.isnan(fxy)  # X / Y / N rows: fixed to the request's value, or unbounded
         lbg[self._fixed_index] = np.where(free, -np.inf, fxy)
         ubg[self._fixed_index] = np.where(free, np.inf, fxy)
+        if row_values is not None and self._row_index.size:
+            lbg[self._row_index] = ubg[self._row_index] = row_values
         args: dict[str, Any] = {
             "x0": w0,
             "p": p,
