@@ -209,6 +209,13 @@ class LosConfig(StrictModel):
     arrival_radius_m: float = Field(0.5, gt=0)
     """LOS has arrived when the horizontal distance is below this [m] (and depth within
     ``guidance.arrival.down_m``); LOS leaves a larger final error than holonomic mode (§5)."""
+    turn_hold_gain_per_s: float = Field(0.5, ge=0)
+    """While eq. (20) gives zero surge (facing away, turning on the spot), hold the point
+    where the turn began: the request's surge and sway are this gain times its offset in the
+    yaw frame, within ``max_surge_m_s``. Zero surge alone lets anything that pushes during
+    the turn move the vehicle (hard seed 3005: a 70 % surge thruster made the yaw
+    differential a net 33 N, 1.3 m towards the tank wall in 9 s); 0 = the paper's plain
+    zero [1/s]."""
 
 
 class ArrivalConfig(StrictModel):
@@ -235,6 +242,31 @@ class GuidanceConfig(StrictModel):
     """Arrival tolerances."""
 
 
+class AllocationReserve(StrictModel):
+    """Share of every thruster's range kept for an axis before the priority order applies.
+
+    Strict priority lets a saturating first axis take the whole range of the thrusters it
+    shares with later ones. Turning on the spot at full yaw moment, the surge pair then has
+    no range left for X; with a weak surge thruster (the hard profile's 60-80 %) the yaw
+    differential itself becomes a net surge force (65 %: 33 N) that X cannot cancel, and the
+    vehicle drives on while it turns (hard seed 3005: 0.25 m/s into the tank wall in 9 s, X
+    asked -175 N and got 0). Each axis's request is first placed within this fraction of the
+    thrusters' limits, in priority order; then what is left of every request, in priority
+    order, within the full limits. 0 everywhere is strict priority.
+    """
+
+    x: float = Field(0.25, ge=0.0, le=1.0)
+    """Surge [-]: 25 % of the surge pair (~48 N of X each way) stays for X while yaw saturates."""
+    y: float = Field(0.0, ge=0.0, le=1.0)
+    """Sway [-]."""
+    z: float = Field(0.0, ge=0.0, le=1.0)
+    """Heave [-]."""
+    m: float = Field(0.0, ge=0.0, le=1.0)
+    """Pitch [-]."""
+    n: float = Field(0.0, ge=0.0, le=1.0)
+    """Yaw [-]."""
+
+
 class AllocationConfig(StrictModel):
     """Thruster allocation (pseudo-inverse of the thruster allocation matrix)."""
 
@@ -245,6 +277,8 @@ class AllocationConfig(StrictModel):
     """When a thruster would saturate, axes are added in this order, each scaled down as far
     as needed (direction kept) so the thrusters stay within their limits; axes allocated but
     not listed follow in x, y, z, k, m, n order."""
+    reserve: AllocationReserve = AllocationReserve()
+    """Range kept per axis before the priority order applies (see :class:`AllocationReserve`)."""
 
     @model_validator(mode="after")
     def _check(self) -> AllocationConfig:

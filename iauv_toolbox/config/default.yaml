@@ -1057,6 +1057,13 @@ control:
       # LOS has arrived when the horizontal distance is below this [m] (and depth within
       # ``guidance.arrival.down_m``); LOS leaves a larger final error than holonomic mode (§5).
       arrival_radius_m: 0.5
+      # While eq. (20) gives zero surge (facing away, turning on the spot), hold the point
+      # where the turn began: the request's surge and sway are this gain times its offset in the
+      # yaw frame, within ``max_surge_m_s``. Zero surge alone lets anything that pushes during
+      # the turn move the vehicle (hard seed 3005: a 70 % surge thruster made the yaw
+      # differential a net 33 N, 1.3 m towards the tank wall in 9 s); 0 = the paper's plain
+      # zero [1/s].
+      turn_hold_gain_per_s: 0.5
     # Arrival tolerances.
     arrival:
       # North error [m].
@@ -1078,6 +1085,18 @@ control:
     # as needed (direction kept) so the thrusters stay within their limits; axes allocated but
     # not listed follow in x, y, z, k, m, n order.
     priority: [n, x, y, z]
+    # Range kept per axis before the priority order applies (see :class:`AllocationReserve`).
+    reserve:
+      # Surge [-]: 25 % of the surge pair (~48 N of X each way) stays for X while yaw saturates.
+      x: 0.25
+      # Sway [-].
+      y: 0.0
+      # Heave [-].
+      z: 0.0
+      # Pitch [-].
+      m: 0.0
+      # Yaw [-].
+      n: 0.0
   # The MPC back end.
   mpc:
     # Prediction horizon in steps [-].

@@ -8,8 +8,15 @@ Saturation: instead of clipping each thruster on its own (which changes the dire
 produced wrench), the wrench is built axis by axis in a priority order (yaw, X, Y, Z by
 default). Each axis's contribution ``pinv[:, i] * tau_i`` is scaled by the largest factor in
 [0, 1] that keeps every thruster within its limits given the axes already placed; so each axis
-keeps its sign and direction and higher-priority axes keep their full request. Forces become
-setpoints through the same :class:`ThrusterModel` the simulator's thrusters use.
+keeps its sign and direction and higher-priority axes keep their full request. A reserve
+(``control.allocation.reserve``) first places each axis's request within a fraction ``r_i`` of
+the limits, in the same order, so a saturating first axis cannot leave a later one nothing::
+
+    pass 1:  f += a_i g_i,  a_i = max a in [0, 1] with r_i f_min <= f + a g_i <= r_i f_max
+    pass 2:  f += b_i (1 - a_i) g_i,  b_i = max b in [0, 1] within f_min .. f_max
+    scale_i = a_i + (1 - a_i) b_i
+
+Forces become setpoints through the same :class:`ThrusterModel` the simulator's thrusters use.
 """
 
 from __future__ import annotations
@@ -72,6 +79,7 @@ def allocate_prioritised(
     f_max: FloatArray,
     order: NDArray[np.intp],
     bounds: tuple[FloatArray, FloatArray] | None = None,
+    reserve: FloatArray | None = None,
 ) -> tuple[FloatArray, FloatArray]:
     """Thruster forces for ``tau``, axes added in ``order`` and scaled down to fit.
 
@@ -82,6 +90,8 @@ def allocate_prioritised(
     f_min, f_max : (n,) thruster force limits [N]
     order : axis indices in priority order
     bounds : ``feasibility_bounds(f_min, f_max)`` if the caller keeps it (computed otherwise)
+    reserve : (6,) fraction of the limits each axis is first placed within (module
+        docstring); None or zeros = strict priority
 
     Returns
     -------
@@ -95,11 +105,19 @@ def allocate_prioritised(
         # feasible as asked: no axis is scaled (the partial sums below may not be)
         return np.minimum(np.maximum(f, f_min), f_max), scale  # clip
     f = np.zeros(pinv.shape[0])
+    placed = np.zeros(6)
+    if reserve is not None:
+        for i in order:
+            r = float(reserve[i])
+            if r > 0.0:  # pass 1: within r of the limits
+                g = pinv[:, i] * tau[i]
+                placed[i] = a = max_step(f, g, r * f_min, r * f_max)
+                f = f + a * g
     for i in order:
-        g = pinv[:, i] * tau[i]
+        g = pinv[:, i] * tau[i] * (1.0 - placed[i])
         a = max_step(f, g, f_min, f_max)
         f = f + a * g
-        scale[i] = a
+        scale[i] = placed[i] + (1.0 - placed[i]) * a
     return np.clip(f, f_min, f_max), scale
 
 
@@ -158,6 +176,7 @@ class Allocator:
     ----------
     tam : (6, n) thruster allocation matrix
     pinv : (n, 6) allocation pseudo-inverse (zero columns for non-allocated axes)
+    reserve : (6,) range fraction each axis is first placed within (0 on non-allocated axes)
     force_min_n, force_max_n : (n,) per-thruster force limits [N] (for the MPC)
     last : AllocationResult or None
     rejected_inputs : int
@@ -180,6 +199,9 @@ class Allocator:
         prio = [WRENCH_AXES.index(a) for a in config.priority]
         rest = [int(i) for i in rows if int(i) not in prio]
         self.order = np.array(prio + rest, dtype=np.intp)
+        res = config.reserve
+        self.reserve = np.array([getattr(res, a, 0.0) for a in WRENCH_AXES], dtype=np.float64)
+        self.reserve[[i for i in range(6) if i not in set(rows.tolist())]] = 0.0
         self.force_min_n = -self.thruster_model.max_reverse_n.copy()
         self.force_max_n = self.thruster_model.max_forward_n.copy()
         self._bounds = feasibility_bounds(self.force_min_n, self.force_max_n)
@@ -217,7 +239,13 @@ class Allocator:
             scale = np.ones(6)
         else:
             f_arr, scale = allocate_prioritised(
-                self.pinv, tau, self.force_min_n, self.force_max_n, self.order, self._bounds
+                self.pinv,
+                tau,
+                self.force_min_n,
+                self.force_max_n,
+                self.order,
+                self._bounds,
+                self.reserve,
             )
             forces = f_arr.tolist()
         forces_n = np.array(forces)

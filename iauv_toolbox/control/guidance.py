@@ -9,8 +9,13 @@ controller together with the desired depth, and the heading error decides the su
          if abs(psi_e) < angle_error else 0                         # eq. (20)
 
 The vehicle turns on the spot while it faces away, then drives with surge that falls off
-near the waypoint. LOS leaves a larger final error than holonomic mode and does not reach the
-waypoint's yaw (§5); the mission switches to holonomic mode for the final approach.
+near the waypoint. While it turns, :class:`LosGuidance` holds the point where the turn began
+(``los.turn_hold_gain_per_s``)::
+
+    [u', v'] = k * R(psi)^T (p_turn - p),  clipped to max_surge       (|psi_e| >= angle_error)
+
+LOS leaves a larger final error than holonomic mode and does not reach the waypoint's yaw
+(§5); the mission switches to holonomic mode for the final approach.
 """
 
 from __future__ import annotations
@@ -148,15 +153,33 @@ class LosGuidance:
         self.tolerances = control.guidance.arrival
         self.surge_limit_m_s = los_surge_limit(control, vehicle)
         self.last: LosOutput | None = None
+        self.turn_point: tuple[float, float] | None = None
+        """Where the current turn on the spot began (north, east) [m]; None while driving."""
+
+    def reset(self) -> None:
+        """Forget the turn in progress (a new leg starts)."""
+        self.turn_point = None
 
     def request(self, state: VehicleState, waypoint: WaypointRequest) -> VelocityRequest:
         """The velocity request that pursues ``waypoint`` from ``state``."""
         p = state.pose
         out = los_guidance(p.north_m, p.east_m, p.yaw_rad, waypoint, self.los, self.surge_limit_m_s)
         self.last = out
+        u, v = out.surge_m_s, 0.0
+        k = self.los.turn_hold_gain_per_s
+        if k > 0.0 and abs(out.heading_error_rad) >= self.los.angle_error_rad:
+            if self.turn_point is None:
+                self.turn_point = (p.north_m, p.east_m)
+            dn, de = self.turn_point[0] - p.north_m, self.turn_point[1] - p.east_m
+            c, s = math.cos(p.yaw_rad), math.sin(p.yaw_rad)
+            lim = self.surge_limit_m_s
+            u = min(max(k * (c * dn + s * de), -lim), lim)
+            v = min(max(k * (-s * dn + c * de), -lim), lim)
+        else:
+            self.turn_point = None
         return VelocityRequest(
-            u_m_s=out.surge_m_s,
-            v_m_s=0.0,
+            u_m_s=u,
+            v_m_s=v,
             hold_depth_m=waypoint.down_m,
             hold_yaw_rad=out.bearing_rad,
         )

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 from ..config import Config
 from ..control.factory import make_allocator, make_controller
@@ -25,8 +26,15 @@ from .loop import CollisionSource, MissionRunner, TruthSource
 def make_los_law(cfg: Config) -> Callable[[VehicleState, LosGoal], Request]:
     """LOS pure pursuit (paper eq. 19-20) from the configured guidance constants."""
     guidance = LosGuidance(cfg.control, cfg.vehicle)
+    period_s = 1.0 / cfg.control.rate_hz
+    last: list[Any] = [None, -math.inf]  # the previous goal and its state stamp
 
     def law(state: VehicleState, goal: LosGoal) -> Request:
+        # a turn on the spot holds where it began only within one leg flown without a break
+        # (a new goal, or other requests in between, start afresh)
+        if goal != last[0] or not 0.0 <= state.stamp_s - last[1] <= 2.5 * period_s:
+            guidance.reset()
+        last[0], last[1] = goal, state.stamp_s
         # LOS ignores the waypoint's yaw: the bearing becomes the desired yaw (eq. 19)
         wp = WaypointRequest(goal.north_m, goal.east_m, goal.down_m, state.pose.yaw_rad)
         return guidance.request(state, wp)

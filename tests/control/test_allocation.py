@@ -55,11 +55,36 @@ def test_saturation_scales_axes_so_each_keeps_its_sign_never_distorts(alloc: All
             np.testing.assert_allclose(res.achieved[i], res.axis_scale[i] * tau[i], atol=1e-9)
 
 
-def test_yaw_has_priority_over_surge_when_both_saturate(alloc: Allocator) -> None:
-    """X 300 N (above the 190 N limit) with N 40 N m: yaw is met in full, X is reduced."""
-    res = alloc.solve(np.array([300.0, 0.0, 0.0, 0.0, 0.0, 40.0]))
+def _strict() -> Allocator:
+    cfg = load_config(overrides={"control": {"allocation": {"reserve": {"x": 0.0}}}})
+    return Allocator(cfg.vehicle, cfg.control.allocation)
+
+
+def test_yaw_has_priority_over_surge_when_both_saturate() -> None:
+    """Strict priority (no reserve): X 300 N (above the 190 N limit) with N 40 N m: yaw is met
+    in full, X is reduced."""
+    res = _strict().solve(np.array([300.0, 0.0, 0.0, 0.0, 0.0, 40.0]))
     np.testing.assert_allclose(res.achieved[5], 40.0, atol=1e-9)
     assert 0.0 < res.achieved[0] < 190.0
+
+
+def test_surge_keeps_its_reserve_when_yaw_saturates(alloc: Allocator) -> None:
+    """Turning at full yaw moment while X is asked for (the default 25 % surge reserve): X
+    gets 25 % of each surge thruster's range (2 x 0.25 x 95 N = 47.5 N forward, 52.5 N back)
+    and yaw what is left, in its direction; strict priority gives X nothing."""
+    lo, hi = alloc.max_wrench()
+    for x in (300.0, -300.0):
+        tau = np.array([x, 0.0, 0.0, 0.0, 0.0, hi[5]])
+        res = alloc.solve(tau)
+        want = 47.5 if x > 0 else -52.5
+        np.testing.assert_allclose(res.achieved[0], want, atol=1e-6)
+        assert 0.5 * hi[5] < res.achieved[5] < hi[5]  # yaw keeps most, never flips
+        f = res.forces_n
+        assert np.all(f <= alloc.force_max_n + 1e-9) and np.all(f >= alloc.force_min_n - 1e-9)
+        strict = _strict().solve(tau)
+        # strict: yaw takes the pair; X only the 10 N between a thruster's 95 N forward and
+        # 105 N reverse limit, never the sign that yaw already pins at its limit
+        assert abs(strict.achieved[0]) <= 20.0 + 1e-6 and abs(strict.achieved[5] - hi[5]) < 1e-6
 
 
 def test_priority_order_is_configurable() -> None:

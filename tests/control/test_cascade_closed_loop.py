@@ -129,6 +129,49 @@ def test_los_reaches_a_waypoint_10m_away_with_the_paper_constants(
     assert los.arrived(loop.state(), goal), f"ended at {loop.state().pose} after {tr.t_s[-1]:.1f} s"
 
 
+#: the hard profile's weak thruster: the port surge thruster at 65 % of its modelled thrust
+WEAK_PORT_SURGE = {"sim": {"plant": {"thrusters": {"gain": [0.65, 1.0, 1.0, 1.0, 1.0]}}}}
+
+
+def _turn_drift_m(loop: ClosedLoop) -> float:
+    """Largest horizontal distance from the start while LOS turns from facing 80 deg away
+    towards a waypoint 8 m north (until the heading is within 17 deg, eq. 20 drives)."""
+    loop.reset(NedPose(4.0, 4.0, 2.0, 0.0, 0.0, math.radians(80.0)))
+    los = LosGuidance(loop.cfg.control, loop.cfg.vehicle)
+    goal = WaypointRequest(12.0, 4.0, 2.0, 0.0)
+    tr = loop.run(lambda s: los.request(s, goal), 10.0)
+    turning = np.abs(np.degrees(tr.rpy[:, 2])) >= 17.0
+    assert turning[0] and not turning[-1]
+    return float(np.linalg.norm(tr.position[turning, :2] - [4.0, 4.0], axis=1).max())
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_a_turn_on_the_spot_with_a_weak_surge_thruster_stays_within_0p4m(
+    closed_loop: MakeLoop, backend: str
+) -> None:
+    """Turning on the spot at full yaw moment, a 65 % port surge thruster turns the yaw
+    differential into a net surge force. The allocator's surge reserve keeps X able to cancel
+    it and LOS holds where the turn began: within 0.4 m, the clearance the mission's 1.3 m
+    wall margin leaves beyond the 0.86 m the hull ends sweep (measured PID 0.14, MPC 0.27 m)."""
+    assert _turn_drift_m(closed_loop(backend, WEAK_PORT_SURGE)) <= 0.4
+
+
+def test_without_reserve_and_turn_hold_the_weak_thruster_drives_the_vehicle_off(
+    closed_loop: MakeLoop,
+) -> None:
+    """The cause the test above guards against (PID): with strict priority yaw takes the whole
+    surge pair, X's request is dropped, and the vehicle drives on while it turns (measured
+    1.04 m before the heading is within 17 deg; hard seed 3005 hit the tank wall this way)."""
+    plain = {
+        **WEAK_PORT_SURGE,
+        "control": {
+            "allocation": {"reserve": {"x": 0.0}},
+            "guidance": {"los": {"turn_hold_gain_per_s": 0.0}},
+        },
+    }
+    assert _turn_drift_m(closed_loop("pid", plain)) >= 0.8
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_force_request_holds_40N_within_2N_on_the_panel_with_depth_2cm_and_yaw_1deg(
     closed_loop: MakeLoop, backend: str

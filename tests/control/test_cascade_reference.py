@@ -310,7 +310,7 @@ def test_allocator_equals_the_numpy_reference_on_feasible_and_saturating_wrenche
     for k in range(2000):
         tau = rng.normal(size=6) * [10.0, 50.0, 200.0, 400.0][k % 4]
         f, scale = allocate_prioritised(
-            alloc.pinv, tau, alloc.force_min_n, alloc.force_max_n, alloc.order
+            alloc.pinv, tau, alloc.force_min_n, alloc.force_max_n, alloc.order, None, alloc.reserve
         )
         res = alloc.solve(BodyWrench(*tau) if k % 2 else tau)
         np.testing.assert_allclose(res.forces_n, f, rtol=0, atol=TOL)

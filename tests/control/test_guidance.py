@@ -51,6 +51,26 @@ def test_los_request_holds_the_bearing_as_yaw_and_the_waypoint_depth() -> None:
     assert req.u_m_s == 0.0  # 45 deg off course > angle_error
 
 
+def test_turning_on_the_spot_holds_where_the_turn_began() -> None:
+    """Facing east, waypoint north: eq. (20) gives no surge; pushed 0.2 m east (ahead of the
+    vehicle) and 0.1 m north (to its port) during the turn, LOS asks for 0.5 1/s x the way
+    back in the yaw frame: u = -0.1, v = +0.05 m/s. Back on course, it drives and forgets."""
+    cfg = load_config()
+    los = LosGuidance(cfg.control, cfg.vehicle)
+    wp = WaypointRequest(10, 0, 1, 0)
+    first = los.request(_state(0, 0, 1, math.pi / 2), wp)
+    assert first.u_m_s == 0.0 and first.v_m_s == 0.0 and los.turn_point == (0.0, 0.0)
+    req = los.request(_state(0.1, 0.2, 1, math.pi / 2), wp)
+    assert abs(req.u_m_s - -0.1) < 1e-12 and abs(req.v_m_s - 0.05) < 1e-12
+    on_course = los.request(_state(0.1, 0.2, 1, 0.0), wp)
+    assert on_course.u_m_s > 0.0 and on_course.v_m_s == 0.0 and los.turn_point is None
+    off = load_config(overrides={"control": {"guidance": {"los": {"turn_hold_gain_per_s": 0}}}})
+    plain = LosGuidance(off.control, off.vehicle)
+    plain.request(_state(0, 0, 1, math.pi / 2), wp)
+    req = plain.request(_state(0.1, 0.2, 1, math.pi / 2), wp)
+    assert req.u_m_s == 0.0 and req.v_m_s == 0.0  # the paper's eq. (20) alone
+
+
 def test_heading_error_is_wrapped_across_plus_minus_pi() -> None:
     """Heading 179 deg, bearing -179 deg: 2 deg off course, so the vehicle drives (u > 0)."""
     cfg = load_config()
