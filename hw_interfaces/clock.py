@@ -44,6 +44,8 @@ class BoardClock:
         self._envelope: float | None = None
         self._last_board_s: dict[str, float] = {}
         self._trips: deque[tuple[float, float]] = deque(maxlen=window)  # (rtt, offset)
+        self.reboot_events: deque[dict[str, float | str]] = deque(maxlen=8)
+        """The last reboots seen: stream, the stamp before and after, companion time."""
 
     def observe(self, board_s: float, companion_s: float, stream: str = "") -> str:
         """Stamp ``board_s`` of a message of ``stream`` (its type) received at
@@ -64,6 +66,9 @@ class BoardClock:
         last = self._last_board_s.get(stream)
         if last is not None and board_s < last - self.reboot_jump_s:
             self.reboots += 1
+            self.reboot_events.append(
+                {"stream": stream, "before_s": last, "after_s": board_s, "at_s": companion_s}
+            )
             self._envelope = None
             self._trips.clear()
             self._last_board_s.clear()
@@ -88,8 +93,9 @@ class BoardClock:
         """``board_s`` on the companion's clock (None before the first observation)."""
         return None if self.offset_s is None else board_s + self.offset_s
 
-    def state(self) -> dict[str, float | int | None]:
-        """Offset, reboots seen and TIMESYNC round trips used (for the report)."""
+    def state(self) -> dict[str, object]:
+        """Offset, reboots seen (and the last few, what revealed them), TIMESYNC round trips
+        used (for the report)."""
         best_rtt = min(self._trips)[0] if self._trips else None
         return {
             "offset_s": self.offset_s,
@@ -97,6 +103,7 @@ class BoardClock:
             "timesyncs": self.timesyncs,
             "future_stamps": self.future_stamps,
             "best_rtt_s": best_rtt,
+            "reboot_events": list(self.reboot_events),
         }
 
 

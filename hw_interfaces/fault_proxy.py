@@ -71,6 +71,7 @@ class FaultProxy:
         self._parser = dialect.MAVLink(None)
         self._parser.robust_parsing = True
         self._stop = False
+        self.first_error: str | None = None
 
     def stop(self, *_: Any) -> None:
         self._stop = True
@@ -141,13 +142,25 @@ class FaultProxy:
                     continue
                 if key.data == "from_boards":
                     self.boards_addr = addr
-                    out = self._fault(data, "to_companion")
+                    out = self._faulted(data, "to_companion")
                     if out is not None:
                         self._send(self.companion_side, out, self.forward)
                 elif self.boards_addr is not None:
-                    out = self._fault(data, "to_boards")
+                    out = self._faulted(data, "to_boards")
                     if out is not None:
                         self._send(self.boards_side, out, self.boards_addr)
+
+    def _faulted(self, data: bytes, direction: str) -> bytes | None:
+        """:meth:`_fault`, never raising: a datagram it fails on is forwarded unchanged and the
+        error counted (the first one kept in ``first_error``), so one odd datagram cannot
+        take the whole link down."""
+        try:
+            return self._fault(data, direction)
+        except Exception as err:  # noqa: BLE001 - counted and reported in the stats
+            self.counts["internal_errors"] += 1
+            if self.first_error is None:
+                self.first_error = f"{type(err).__name__}: {err}"
+            return data
 
     def _send(self, sock: socket.socket, data: bytes, addr: tuple[str, int]) -> None:
         try:
@@ -191,7 +204,10 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         proxy.close()
         if args.stats:
-            Path(args.stats).write_text(json.dumps(dict(proxy.counts), indent=2))
+            stats: dict[str, Any] = dict(proxy.counts)
+            if proxy.first_error is not None:
+                stats["first_error"] = proxy.first_error
+            Path(args.stats).write_text(json.dumps(stats, indent=2))
     return 0
 
 

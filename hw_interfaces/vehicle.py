@@ -20,8 +20,11 @@ Timing (``mavlink.timing``):
   SYSTEM_TIME that did not advance (the boards' idle resend) means the command was lost: it
   is sent again.
 
-Health (:meth:`health`) and the companion's failsafes: a board whose heartbeat has not been
-heard for ``board_heartbeat_timeout_s``, attitude or depth silent beyond its stale limit, or
+Health (:meth:`health`) and the companion's failsafes: a board from which nothing has been
+heard for ``board_heartbeat_timeout_s`` (its heartbeat or any of its streams: a board that
+sends attitude at 20 Hz is alive, as MAVProxy judges a link; heartbeats alone at 1 Hz over a
+link losing 20 % of its datagrams go silent for 5 s far too often to end a mission on), attitude
+or depth silent beyond its stale limit, or
 the thruster board disarmed (its heartbeat's SAFETY_ARMED flag, or a reboot) each trigger a
 latched failsafe; the runtime loop then ends the mission ``LINK_LOST`` with zero thrust. A
 mission does not resume when the link comes back: the boards stay neutral (disarmed when
@@ -131,7 +134,8 @@ class MavlinkVehicle:
         self._last_hb_sent = -math.inf
         self._last_ts_sent: dict[int, float] = {}
         self._ts_pending: dict[int, float] = {}
-        self._heard: dict[int, float] = {}  # component -> companion time of its last heartbeat
+        self._heard: dict[int, float] = {}  # component -> companion time of its last message
+        self._beat: set[int] = set()  # components whose heartbeat has been heard
         self._armed_flag: bool | None = None
         self._ack_armed = False
         self._last_reading: dict[str, float] = {}
@@ -343,7 +347,7 @@ class MavlinkVehicle:
         missing = [
             f"heartbeat of board {b.name} (component {b.component_id})"
             for b in self.m.boards
-            if b.component_id not in self._heard
+            if b.component_id not in self._beat
         ]
         for kind in ("attitude", "depth"):
             if kind not in self._last_reading:
@@ -435,12 +439,15 @@ class MavlinkVehicle:
             t = msg.get_type()
             now = self.clock_s() if now_est is None else now_est
             clock = self._clocks[comp]
+            if comp in self._beat:
+                self._heard[comp] = self.clock_s()  # any message shows the board alive
             if t == "HEARTBEAT":
                 if msg.type == MAV_TYPE_SUBMARINE or msg.type != MAV_TYPE_ONBOARD_CONTROLLER:
                     if self.m.pin_peer and self.link.pinned is None:
                         # the boards' endpoint: nobody else's readings are taken from now on
                         self.link.pin(getattr(msg, "_link_address", None), msg.get_srcSystem())
                     self._heard[comp] = self.clock_s()
+                    self._beat.add(comp)
                     if comp == self._thr.component_id:
                         armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
                         if self._ack_armed or not armed:

@@ -1533,9 +1533,9 @@ mavlink:
   lockstep_resend_s: 0.25
   # Rate of the companion's (and the boards') HEARTBEAT [Hz].
   heartbeat_hz: 1.0
-  # A board whose heartbeat has not been heard this long is lost: 5 missed 1 Hz beats, the
-  # convention of ArduSub's failsafes (REFERENCE §5); 3 would end a mission on a link losing
-  # 20 % of its packets about once per half minute [s].
+  # A board from which nothing (its heartbeat or any of its streams) has been heard this
+  # long is lost: 5 s, the convention of ArduSub's failsafes (REFERENCE §5). Heartbeats alone
+  # (1 Hz) over a link losing 20 % of its datagrams would go silent this long too often [s].
   board_heartbeat_timeout_s: 5.0
   # Wait this long (wall) for every board's first heartbeat, and as long again after that
   # for arming, before giving up [s].

@@ -253,9 +253,9 @@ class MavlinkConfig(StrictModel):
     heartbeat_hz: float = Field(1.0, gt=0, le=10)
     """Rate of the companion's (and the boards') HEARTBEAT [Hz]."""
     board_heartbeat_timeout_s: float = Field(5.0, gt=0)
-    """A board whose heartbeat has not been heard this long is lost: 5 missed 1 Hz beats, the
-    convention of ArduSub's failsafes (REFERENCE §5); 3 would end a mission on a link losing
-    20 % of its packets about once per half minute [s]."""
+    """A board from which nothing (its heartbeat or any of its streams) has been heard this
+    long is lost: 5 s, the convention of ArduSub's failsafes (REFERENCE §5). Heartbeats alone
+    (1 Hz) over a link losing 20 % of its datagrams would go silent this long too often [s]."""
     link_timeout_s: float = Field(10.0, gt=0)
     """Wait this long (wall) for every board's first heartbeat, and as long again after that
     for arming, before giving up [s]."""

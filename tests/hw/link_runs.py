@@ -200,7 +200,8 @@ def fault_proxy(tmp: Path, seed: int, **p: float) -> Any:
         ]  # fmt: skip
         for k, v in p.items():
             cmd += [f"--{k}", str(v)]
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        with open(tmp / "proxy.err", "w") as err:  # a proxy that stops early says why here
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err)
         time.sleep(0.5)  # bound before the boards send
         return proc
 

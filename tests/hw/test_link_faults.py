@@ -65,6 +65,8 @@ def test_a_lossy_corrupting_lying_link_still_docks_in_real_time(tmp_path: Path) 
     )  # fmt: skip
     d, b = run.dock, run.boards
     proxy = json.loads((tmp_path / "proxy.json").read_text())
+    assert "internal_errors" not in proxy, proxy.get("first_error")
+    assert (tmp_path / "proxy.err").read_text() == "", (tmp_path / "proxy.err").read_text()
     sent = proxy["to_companion_datagrams"]
     assert 0.17 < proxy["to_companion_dropped"] / sent < 0.23  # the seeded 20 %
     assert proxy["to_boards_dropped"] > 0 and proxy["to_companion_absurd"] > 0
