@@ -35,7 +35,8 @@ def across_track_error_m(state: VehicleState, hold_ne_m: tuple[float, float]) ->
     return -math.sin(p.yaw_rad) * dn + math.cos(p.yaw_rad) * de
 
 
-def _pid(g: PidGains, bound: float, max_dt_s: float) -> Pid:
+def pid_from_gains(g: PidGains, bound: float, max_dt_s: float) -> Pid:
+    """A one-axis :class:`Pid` with gains ``g`` and its output bounded to +-``bound``."""
     return Pid(
         PidParameters.create(
             kp=g.kp,
@@ -62,8 +63,8 @@ class ContactHold:
     """
 
     def __init__(self, cfg: ContactHoldConfig, max_dt_s: float) -> None:
-        self.sway = _pid(cfg.sway, cfg.max_force_n, max_dt_s)
-        self.yaw = _pid(cfg.yaw, cfg.max_moment_nm, max_dt_s)
+        self.sway = pid_from_gains(cfg.sway, cfg.max_force_n, max_dt_s)
+        self.yaw = pid_from_gains(cfg.yaw, cfg.max_moment_nm, max_dt_s)
         self.active = False
 
     def reset(self) -> None:

@@ -27,7 +27,7 @@ import math
 
 from ..config.control import PitchHoldConfig
 from ..types import VehicleState
-from .pid import Pid, PidParameters
+from .contact_hold import pid_from_gains
 
 
 def pitch_rate(roll_rad: float, q_rad_s: float, r_rad_s: float) -> float:
@@ -47,21 +47,9 @@ class PitchHold:
     """
 
     def __init__(self, cfg: PitchHoldConfig, max_dt_s: float) -> None:
-        g = cfg.gains
         self.enabled = cfg.enabled
         self.setpoint_rad = math.radians(cfg.setpoint_deg)
-        self.pid = Pid(
-            PidParameters.create(
-                kp=g.kp,
-                ti_s=g.ti_s,
-                td_s=g.td_s,
-                integral_limit=g.integral_limit,
-                tracking_time_s=g.tracking_time_s or 0.0,
-                out_min=-cfg.max_moment_nm,
-                out_max=cfg.max_moment_nm,
-                max_dt_s=max_dt_s,
-            )
-        )
+        self.pid = pid_from_gains(cfg.gains, cfg.max_moment_nm, max_dt_s)
 
     def reset(self) -> None:
         """Forget the integral and the derivative memory."""
