@@ -1,0 +1,3 @@
+control:
+  pitch_hold:
+    enabled: true
