@@ -350,7 +350,7 @@ class PitchHoldConfig(StrictModel):
     in the paper; the M row is then requested as zero). Off by default until 100-trial
     campaigns with it on exist (it changes every trial's commands). Hard profile, PID, seeds
     3000-3011: with it on (and the surge reserve and LOS turn hold) 12/12 docked with no
-    jam, against 9/12 with 6 jams without; before the surge reserve, levelled seed 3003 once
+    jam, against 9/12 with 13 jams with neither; before the surge reserve, levelled seed 3003 once
     rested with its port probe 18 mm short (yawed 1.5 deg) and was declared DOCKED falsely,
     which the camera cannot tell under the hard calibration errors [-]."""
     gains: PidGains = PidGains(kp=200.0, ti_s=2.0, integral_limit=15.0)
