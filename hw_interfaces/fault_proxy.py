@@ -5,7 +5,9 @@
 
 The boards send to ``--listen`` (``iauv boards --connect udpout:127.0.0.1:14560``); the
 proxy forwards each datagram to ``--forward`` (where the companion listens) and the
-companion's answers back to the boards. Per datagram and direction, seeded:
+companion's answers back to the boards (the first sender on ``--listen``; datagrams from any
+other address are dropped and counted as ``foreign_datagrams``). Per datagram and direction,
+seeded:
 
 - ``--drop P``: lost;
 - ``--corrupt P``: one to four random bytes overwritten (the CRC no longer matches);
@@ -141,7 +143,13 @@ class FaultProxy:
                 except OSError:
                     continue
                 if key.data == "from_boards":
-                    self.boards_addr = addr
+                    if self.boards_addr is None:
+                        self.boards_addr = addr  # the first sender is the boards
+                    elif addr != self.boards_addr:
+                        # anyone else sending to the boards' port (a stray process on a
+                        # reused port) must not redirect the companion's traffic: counted
+                        self.counts["foreign_datagrams"] += 1
+                        continue
                     out = self._faulted(data, "to_companion")
                     if out is not None:
                         self._send(self.companion_side, out, self.forward)

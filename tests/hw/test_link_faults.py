@@ -66,6 +66,7 @@ def test_a_lossy_corrupting_lying_link_still_docks_in_real_time(tmp_path: Path) 
     d, b = run.dock, run.boards
     proxy = json.loads((tmp_path / "proxy.json").read_text())
     assert "internal_errors" not in proxy, proxy.get("first_error")
+    assert "foreign_datagrams" not in proxy, proxy  # nobody but the boards sent to it
     assert (tmp_path / "proxy.err").read_text() == "", (tmp_path / "proxy.err").read_text()
     sent = proxy["to_companion_datagrams"]
     assert 0.17 < proxy["to_companion_dropped"] / sent < 0.23  # the seeded 20 %
