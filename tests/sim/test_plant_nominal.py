@@ -78,7 +78,7 @@ def record_run(cfg: Config) -> dict[str, Any]:
     return out
 
 
-def _check(run: dict[str, Any], ref: dict[str, Any]) -> None:
+def _assert_same_run(run: dict[str, Any], ref: dict[str, Any]) -> None:
     for key in ("states", "ahrs", "dvl", "depth"):
         assert run[key] == ref[key], f"{key} differ from the pre-plant reference"
     assert len(run["frames"]) == len(ref["frames"])
@@ -88,7 +88,7 @@ def _check(run: dict[str, Any], ref: dict[str, Any]) -> None:
 
 
 def test_default_plant_reproduces_the_pre_plant_simulator_exactly() -> None:
-    _check(record_run(load_config(None)), json.loads(REFERENCE.read_text()))
+    _assert_same_run(record_run(load_config(None)), json.loads(REFERENCE.read_text()))
 
 
 def test_explicit_all_zero_plant_section_reproduces_it_too() -> None:
@@ -107,4 +107,4 @@ def test_explicit_all_zero_plant_section_reproduces_it_too() -> None:
         "compute_latency_s": 0.0,
     }
     cfg = load_config(None, overrides={"sim": {"plant": zero}})
-    _check(record_run(cfg), json.loads(REFERENCE.read_text()))
+    _assert_same_run(record_run(cfg), json.loads(REFERENCE.read_text()))

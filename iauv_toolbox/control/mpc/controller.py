@@ -102,6 +102,7 @@ class MpcController:
             self.params.tam[extra, :] if extra else np.zeros((0, self.params.n_thrusters))
         )
         self.zero_row_names = [WRENCH_AXES[r] for r in extra]
+        self._zero_row_is_m = np.array([a == "m" for a in self.zero_row_names], dtype=bool)
         self.problem = MpcProblem(self.params, self.mcfg, self.velocity_limit, self.zero_rows)
         self.fallback = PidCascadeController(cfg, allocator=self.allocator)
         dob = self.mcfg.disturbance_observer
@@ -297,8 +298,7 @@ class MpcController:
         """The unmodelled allocated rows' wrench for the plan: the pitch levelling moment of
         the fallback's :class:`~iauv_toolbox.control.pitch_hold.PitchHold` (stepped with it
         every step, so its integral carries over a switch) on M, zero on any other row."""
-        w = pid_wrench.as_array()
-        return np.array([w[WRENCH_AXES.index(a)] if a == "m" else 0.0 for a in self.zero_row_names])
+        return np.where(self._zero_row_is_m, pid_wrench.m_nm, 0.0)
 
     def _warm_start(
         self, x: FloatArray, stamp: float, mode: str
