@@ -345,14 +345,12 @@ class PitchHoldConfig(StrictModel):
     ~55 deg; the integral removes the trim's tilt in a few seconds.
     """
 
-    enabled: bool = False
+    enabled: bool = True
     """Level the vehicle with the heave pair's differential thrust (false: pitch passive, as
-    in the paper; the M row is then requested as zero). Off by default until 100-trial
-    campaigns with it on exist (it changes every trial's commands). Hard profile, PID, seeds
-    3000-3011: with it on (and the surge reserve and LOS turn hold) 12/12 docked with no
-    jam, against 9/12 with 13 jams with neither; before the surge reserve, levelled seed 3003 once
-    rested with its port probe 18 mm short (yawed 1.5 deg) and was declared DOCKED falsely,
-    which the camera cannot tell under the hard calibration errors [-]."""
+    in the paper; the M row is then requested as zero). On by default: hard profile, PID,
+    seeds 3000-3011, with it on (and the surge reserve and LOS turn hold) 12/12 docked with no
+    jam, against 9/12 with 13 jams with neither (``results/campaign_hard_pid_dev12*``); the
+    100-trial campaigns of the README are with it on [-]."""
     gains: PidGains = PidGains(kp=200.0, ti_s=2.0, integral_limit=15.0)
     """kp [N m/rad], ti_s [s], td_s [s] (on the measured pitch rate), integral_limit [N m]:
     a 4 mm trim error (3.8 N m) is inside the integral's bound."""
