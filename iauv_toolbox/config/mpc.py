@@ -109,12 +109,19 @@ class MpcConfig(StrictModel):
     """Linearisations (each one QP, full step) per warm-started control step with
     ``solver = "rti_qrqp"`` [-]; 1 is the classic real-time iteration. ``max_iterations``
     caps it too (0: every step fails, as with the other solvers)."""
-    rti_hessian: MpcRtiHessian = "same"
+    rti_hessian: MpcRtiHessian = "gauss_newton"
     """Hessian of the real-time iteration's QPs (``solver = "rti_qrqp"``) [-]: ``"same"`` as
-    ``hessian`` (which the cold-start SQP uses), or one of its values. ``"gauss_newton"``
-    (acados' usual choice) evaluates in half the time (0.38 against 0.83 ms at horizon 20)
-    and its iterates reach the same solution (at a fixed state, as fast in the case tested);
-    the closed loop has been checked less with it (one docking, the MPC tests)."""
+    ``hessian`` (which the cold-start SQP uses), or one of its values. Default
+    ``"gauss_newton"`` (acados' usual choice): ``2 J_r^T J_r`` is positive semi-definite, so
+    every QP is convex, as ``qrqp`` (a convex QP solver) needs. With the dynamics' curvature
+    the QP Hessian was indefinite where the dynamics' multipliers are large (12 failing QPs
+    of a realistic-profile run, seed 1015 with pitch levelling: 19-22 negative eigenvalues,
+    down to -764 against a largest of 7873); ``qrqp`` then ran to its iteration cap (1000 did
+    not help) or returned a step breaking thruster and velocity bounds by up to 0.7, and the
+    shifted plan failed step after step: 20 of 351 steps on the PID fallback by 18 s, 2 with
+    this Hessian (both cold starts). It also evaluates in half the time (0.38 against
+    0.83 ms at horizon 20), and repeated at a fixed state its iterates reach the SQP's
+    solution."""
     rti_qp_restarts: int = Field(3, ge=0, le=20)
     """With ``solver = "rti_qrqp"``: times a QP is restarted from its own result when ``qrqp``
     reports convergence with a bound still broken beyond ``tolerance`` [-] (seen from cold

@@ -81,7 +81,8 @@ def test_the_moment_opposes_the_tilt_and_its_rate_and_is_bounded() -> None:
     assert m2 == pytest.approx(m0 * (1.0 + 0.1 / ph.gains.ti_s), rel=1e-9)
     big = VehicleState(0.25, NedPose(0, 0, 2, 0.0, math.radians(30.0), 0.0), BodyTwist(q_rad_s=1))
     assert hold.moment(big) == -ph.max_moment_nm
-    off = PitchHold(load_config().control.pitch_hold, 0.2)
+    disabled = {"control": {"pitch_hold": {"enabled": False}}}
+    off = PitchHold(load_config(overrides=disabled).control.pitch_hold, 0.2)
     assert off.moment(nose_up) == 0.0
 
 
