@@ -257,8 +257,14 @@ class AllocationReserve(StrictModel):
 
     x: float = Field(0.25, ge=0.0, le=1.0)
     """Surge [-]: 25 % of the surge pair (~48 N of X each way) stays for X while yaw saturates."""
-    y: float = Field(0.0, ge=0.0, le=1.0)
-    """Sway [-]."""
+    y: float = Field(1.0, ge=0.0, le=1.0)
+    """Sway [-]: all of it. The sway thruster's yaw arm is 0.063 m, so a sway force moves N by
+    at most 6.6 N m (of the surge pair's ~50 N m); under strict priority that was enough to
+    drop sway entirely whenever yaw saturated, since any Y moved N off its limit: turning at
+    a search viewpoint the vehicle drifted sideways for seconds with Y asked at 95 N and 0 N
+    produced, 0.6 m past the viewpoint into the tank wall or the perturbation thruster
+    (realistic seeds 7014, 7018, 7044, 7058 and hard 5015 of the 100-trial campaigns at
+    ``cc30d56``; all five dock with it)."""
     z: float = Field(0.0, ge=0.0, le=1.0)
     """Heave [-]."""
     m: float = Field(0.0, ge=0.0, le=1.0)

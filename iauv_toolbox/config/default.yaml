@@ -1089,8 +1089,14 @@ control:
     reserve:
       # Surge [-]: 25 % of the surge pair (~48 N of X each way) stays for X while yaw saturates.
       x: 0.25
-      # Sway [-].
-      y: 0.0
+      # Sway [-]: all of it. The sway thruster's yaw arm is 0.063 m, so a sway force moves N by
+      # at most 6.6 N m (of the surge pair's ~50 N m); under strict priority that was enough to
+      # drop sway entirely whenever yaw saturated, since any Y moved N off its limit: turning at
+      # a search viewpoint the vehicle drifted sideways for seconds with Y asked at 95 N and 0 N
+      # produced, 0.6 m past the viewpoint into the tank wall or the perturbation thruster
+      # (realistic seeds 7014, 7018, 7044, 7058 and hard 5015 of the 100-trial campaigns at
+      # ``cc30d56``; all five dock with it).
+      y: 1.0
       # Heave [-].
       z: 0.0
       # Pitch [-].

@@ -56,7 +56,8 @@ def test_saturation_scales_axes_so_each_keeps_its_sign_never_distorts(alloc: All
 
 
 def _strict() -> Allocator:
-    cfg = load_config(overrides={"control": {"allocation": {"reserve": {"x": 0.0}}}})
+    strict = {"reserve": {"x": 0.0, "y": 0.0}}
+    cfg = load_config(overrides={"control": {"allocation": strict}})
     return Allocator(cfg.vehicle, cfg.control.allocation)
 
 
@@ -85,6 +86,29 @@ def test_surge_keeps_its_reserve_when_yaw_saturates(alloc: Allocator) -> None:
         # strict: yaw takes the pair; X only the 10 N between a thruster's 95 N forward and
         # 105 N reverse limit, never the sign that yaw already pins at its limit
         assert abs(strict.achieved[0]) <= 20.0 + 1e-6 and abs(strict.achieved[5] - hi[5]) < 1e-6
+
+
+def test_sway_is_met_in_full_while_yaw_saturates(alloc: Allocator) -> None:
+    """Turning at full yaw moment while sway is asked for (the default sway reserve, 100 %):
+    Y is produced in full and yaw loses at most the sway thruster's own moment (0.063 m arm,
+    6.6 N m at 105 N) with the surge pair's share that cancels it. Strict priority gives Y
+    nothing when the sway thruster's moment opposes the saturated yaw (starboard force with
+    yaw to starboard, port with port), as any such force moves N off its limit (seeds 7014, 7044:
+    sway dropped for seconds while turning at a search viewpoint, the vehicle drifted 0.6 m
+    past it into the tank wall)."""
+    lo, hi = alloc.max_wrench()
+    for y, n in ((80.0, hi[5]), (-80.0, hi[5]), (80.0, lo[5]), (-80.0, lo[5])):
+        tau = np.array([0.0, y, 0.0, 0.0, 0.0, n])
+        res = alloc.solve(tau)
+        np.testing.assert_allclose(res.achieved[1], y, atol=1e-6)
+        assert 0.75 * abs(n) < abs(res.achieved[5]) <= abs(n) + 1e-9
+        assert np.sign(res.achieved[5]) == np.sign(n)
+        f = res.forces_n
+        assert np.all(f <= alloc.force_max_n + 1e-9) and np.all(f >= alloc.force_min_n - 1e-9)
+        strict = _strict().solve(tau)
+        arm = alloc.tam[5, 4]  # the sway thruster's N per N of thrust: -0.063 m
+        if np.sign(arm * y) != np.sign(n):
+            assert abs(strict.achieved[1]) < 1e-6 and abs(strict.achieved[5] - n) < 1e-6
 
 
 def test_priority_order_is_configurable() -> None:
