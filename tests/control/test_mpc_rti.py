@@ -152,3 +152,34 @@ def test_in_place_evaluation_gives_the_values_of_ordinary_casadi_calls() -> None
     assert qp.stats()["success"] and qp.stats()["iter_count"] > 0
     for name in ("x", "lam_a", "lam_x", "cost"):
         assert np.array_equal(qp.outputs[name], np.asarray(want_qp[name]).ravel()), name
+
+
+@pytest.mark.parametrize("rti_hessian", ["gauss_newton", "same"])
+def test_the_real_time_iterations_qp_is_convex_only_with_the_gauss_newton_hessian(
+    rti_hessian: str,
+) -> None:
+    """The QP of an RTI step from the converged plan of a waypoint 1.5 rad around, with its
+    multipliers: with the default ``rti_hessian`` (Gauss-Newton) its Hessian is positive
+    semi-definite (smallest eigenvalue >= -1e-9 of the largest), as ``qrqp``, a convex QP
+    solver, needs; with the SQP's (``"same"``: the dynamics' curvature times the multipliers)
+    it is indefinite, which made ``qrqp`` run to its cap or break bounds in closed loop."""
+    ctrl = _controller("rti_qrqp", rti_hessian=rti_hessian)
+    p = ctrl.problem
+    state = VehicleState(
+        0.0, NedPose(8.0, 4.0, 2.5, 0.0, 0.0, 0.3), BodyTwist(u_m_s=0.3, r_rad_s=0.2)
+    )
+    x = state_vector(state)
+    turn = WaypointRequest(10.5, 3.0, 3.0, 0.3 + 1.5)
+    target = request_target(turn, state, ctrl.mcfg, ctrl.velocity_limit, None)
+    d, f0 = np.zeros(4), np.zeros(ctrl.params.n_thrusters)
+    ref = p.solve(x, target, d, f0, p.initial_guess(x, f0, d))  # cold: the converged SQP
+    assert ref.success, ref.status
+    sol = p.solve(x, target, d, f0, ref.w, np.concatenate([ref.lam_g, ref.lam_x]))
+    assert sol.success and sol.iterations == 1, sol.status
+    assert p.rti is not None
+    h = ca.DM(p.rti.qp.sparsity_in("h"), p.rti._qp.inputs["h"]).full()  # the QP just solved
+    eig = np.linalg.eigvalsh(0.5 * (h + h.T))
+    if rti_hessian == "gauss_newton":
+        assert eig.min() >= -1e-9 * eig.max()
+    else:
+        assert eig.min() < -0.01 * eig.max()
