@@ -68,6 +68,7 @@ _ALL: Mask = (True, True, True, True)
 _NONE: Mask = (False, False, False, False)
 _DEPTH_YAW: Mask = (False, False, True, True)
 _DEPTH: Mask = (False, False, True, False)
+_YAW: Mask = (False, False, False, True)
 _VELOCITY_HOLDS: dict[tuple[bool, bool], Mask] = {
     (False, False): _NONE,
     (True, False): _DEPTH,
@@ -409,6 +410,10 @@ class PidCascadeController:
         # eq. (18): tau' = PID(nu, nu') + Model(nu'), bounded by the max wrench
         vpid = self.velocity_pid
         tau4 = vpid.update(float(state.stamp_s), nu_d, nu, None, ff)
+        if isinstance(request, ForceRequest) and request.compliant_yaw:
+            # the yaw-rate integral is the heading change since engagement: kept, it would
+            # hold that heading against the funnels; without it yaw is only damped
+            vpid.reset_axes(_YAW)
         if vel_active is not _ALL:
             vpid.reset_axes(_INVERSE[vel_active])
             assert open_loop is not None

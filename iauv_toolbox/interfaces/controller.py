@@ -50,6 +50,10 @@ class ForceRequest:
     the contact hold (``control.contact_hold``), added to ``y_n``; the along-track component
     is ignored (X is the open-loop push). The docked hold sends it so that a lateral load is
     taken by the sway thruster rather than by the funnels.
+
+    ``compliant_yaw`` (the push once the probes are engaged): the heading is not held, only
+    its rate damped, so the funnels rather than the heading loop set the final heading; no
+    integral (or disturbance-estimate) action on yaw.
     """
 
     x_n: float
@@ -57,6 +61,7 @@ class ForceRequest:
     hold_yaw_rad: float
     y_n: float = 0.0
     hold_position_ne_m: tuple[float, float] | None = None
+    compliant_yaw: bool = False
 
 
 Request = WaypointRequest | VelocityRequest | ForceRequest

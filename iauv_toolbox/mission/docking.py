@@ -572,7 +572,9 @@ class DockingMission:
             )
             return self._step_backoff(inp, state, t)
         self._follow_funnels(inp, state)
-        return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+        return ForceRequest(
+            self.m.push_force_n, self._push_depth, self._push_yaw, compliant_yaw=self._compliant
+        )
 
     def _follow_funnels(self, inp: MissionInputs, state: VehicleState) -> None:
         """Once the probes are engaged, hold depth and yaw where the funnels put the vehicle.
@@ -587,7 +589,11 @@ class DockingMission:
         vehicle never comes to rest (measured, realistic profile: a port probe levered 1-2 cm
         out every ~3 s for 15 s, four jams, ABORTED_RETRIES while the vehicle could seat). From
         engagement to the end of the push the set-points follow the estimated depth and yaw,
-        so the loops only damp motion and the funnels set the pose.
+        so the loops only damp motion and the funnels set the pose; the request says so
+        (``ForceRequest.compliant_yaw``), for the controllers' own integral action on yaw
+        would still hold the heading of engagement (hard profile, seed 5036: the port probe
+        held 15 mm short against its bore wall, 0.9 deg the camera's calibration cannot see,
+        and DOCKED declared falsely).
         """
         if not self._compliant:
             off = self.measured_offset(inp)

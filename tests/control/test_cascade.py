@@ -90,6 +90,26 @@ def test_force_request_passes_x_open_loop_and_holds_depth() -> None:
     assert w.x_n == 40.0 and w.z_n > 0.0
 
 
+def test_a_compliant_push_only_damps_yaw() -> None:
+    """A push holding yaw where the vehicle is (setpoint = the current heading every step)
+    while the funnels turn it at 0.02 rad/s: held (``compliant_yaw`` False) the yaw-rate
+    integral builds up the heading change and the moment grows against the turn; compliant it
+    stays zero and the moment is the rate damping alone, the same at every step (1e-9)."""
+    moments = {}
+    for compliant in (False, True):
+        c = PidCascadeController(load_config())
+        n = []
+        for k in range(60):
+            yaw = 0.02 * 0.05 * k
+            req = ForceRequest(40.0, 2.0, yaw, compliant_yaw=compliant)
+            n.append(c.step(_state(0.05 * k, yaw=yaw, r_rad_s=0.02), req).n_nm)
+        moments[compliant] = n
+        integral = c.velocity_pid.state.integral[3]
+        assert (integral == 0.0) if compliant else (integral < 0.0)
+    assert moments[False][-1] < moments[False][1] < 0.0  # the integral holds the heading
+    assert moments[True][-1] == pytest.approx(moments[True][1], abs=1e-9) and moments[True][1] < 0
+
+
 def test_velocity_request_with_yaw_hold_turns_toward_the_held_heading() -> None:
     c = PidCascadeController(load_config())
     w = c.step(_state(), VelocityRequest(u_m_s=0.3, hold_yaw_rad=0.5))

@@ -80,6 +80,24 @@ def test_force_request_plans_exactly_the_requested_x_force_and_zero_pitch_moment
     assert np.allclose(tau[4], 0.0, atol=1e-6)
 
 
+def test_a_compliant_push_plans_the_fallbacks_damped_yaw_moment() -> None:
+    """An engaged push (``compliant_yaw``) turning at 0.02 rad/s: every planned stage's yaw
+    moment is the PID fallback's (rate damping only, allocated), 1e-6 N m, so the plan does
+    not hold the heading against the funnels; without the flag the plan's N is its own."""
+    ctrl, alloc = _controller()
+    state = VehicleState(0.0, NedPose(8.0, 4.0, 2.5, 0.0, 0.0, 0.1), BodyTwist(r_rad_s=0.02))
+    ctrl.step(state, ForceRequest(40.0, 2.5, 0.1, compliant_yaw=True))
+    assert not ctrl.last.used_fallback, ctrl.last.reason
+    pid_n = (ctrl.params.tam @ alloc.solve(ctrl.fallback.last.wrench).forces_n)[5]
+    assert pid_n < 0.0  # damping the turn
+    tau = ctrl.params.tam @ ctrl.last.solution.forces_n.T
+    assert np.allclose(tau[5], pid_n, atol=1e-6)
+    held, _ = _controller()
+    held.step(state, ForceRequest(40.0, 2.5, 0.1))
+    tau_held = held.params.tam @ held.last.solution.forces_n.T
+    assert not np.allclose(tau_held[5], pid_n, atol=1e-3)
+
+
 def test_iteration_cap_zero_falls_back_to_pid_every_step_and_counts() -> None:
     """max_iterations = 0: every solve fails, the wrench is the PID cascade's (exactly), and
     steps / fallback_count / fallback_fraction say so."""

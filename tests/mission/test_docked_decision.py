@@ -184,16 +184,36 @@ def test_once_engaged_the_push_holds_depth_and_yaw_where_the_funnels_put_the_veh
     req = _push_request(m, 0.05, far)
     assert req.hold_depth_m == pytest.approx(PANEL.down_m + 0.01, abs=1e-12)
     assert req.hold_yaw_rad == pytest.approx(math.radians(0.5), abs=1e-12)
+    assert req.compliant_yaw is False  # the heading loop keeps the probes on the mouths
     # engaged: 1 cm from the seated range, the funnels have turned the vehicle to 0.1 deg
     p, _ = pose_in_front_of(PANEL, m.seated_distance_m + 0.01)
     near = VehicleState(0.10, NedPose(p[0], p[1], p[2] + 0.002, 0.0, 0.0, math.radians(0.1)))
     req = _push_request(m, 0.10, near)
     assert req.hold_depth_m == pytest.approx(near.pose.down_m, abs=1e-12)
     assert req.hold_yaw_rad == pytest.approx(near.pose.yaw_rad, abs=1e-12)
+    assert req.compliant_yaw is True  # yaw only damped: the funnels set the heading
     # latched for the rest of the push: a probe levered back out keeps following, no snap back
     back = VehicleState(0.15, NedPose(*far.pose.position, 0.0, 0.0, math.radians(-0.2)))
     req = _push_request(m, 0.15, back, fresh=False)
     assert req.hold_yaw_rad == pytest.approx(math.radians(-0.2), abs=1e-12)
+    assert req.compliant_yaw is True
+
+
+@pytest.mark.parametrize("seed", [5036])
+def test_hard_seed_5036_is_declared_docked_only_with_every_probe_seated(seed: int) -> None:
+    """Hard profile, perturbed: with the heading held through the engaged push (the yaw-rate
+    integral keeping the heading of engagement) the port probe rested 15 mm short against
+    its bore wall and DOCKED was declared falsely (the camera's 0.8 deg extrinsic yaw error
+    hides that 0.9 deg); with yaw only damped the funnels turn the vehicle and every probe
+    seats. Rendered camera and ORB in the loop, hold 5 s."""
+    from sim.trial import TrialOptions, run_trial
+
+    cfg = load_config(None, overrides={"mission": {"hold_s": 5.0}})
+    r = run_trial(cfg, TrialOptions(seed=seed, perturbation=True, profile="hard"))
+    assert r["outcome"] == "DOCKED"
+    assert r["seated_at_declare"] is True and r["seated_fraction_while_holding"] == 1.0
+    assert not r["false_docked"]
+    assert r["hold_worst_retraction_m"] < 0.01  # the seat tolerance
 
 
 def test_compliance_can_be_switched_off() -> None:

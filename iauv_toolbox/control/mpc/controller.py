@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...config.root import Config
-from ...interfaces.controller import Request, invalid_input
+from ...interfaces.controller import ForceRequest, Request, invalid_input
 from ...types import BodyWrench, VehicleState
 from ..allocation import WRENCH_AXES, Allocator
 from ..contact_hold import ContactHold
@@ -203,12 +203,20 @@ class MpcController:
         self._observe(x, stamp)
         pid_wrench = self.fallback.step(state, request)  # kept warm every step
         contact = None
+        compliant_n = None
         if ContactHold.applies(request):
             # docked: X, Y, N of the fallback's push + contact hold, as the thrusters can
             # produce them together (allocated: saturation scales them, never infeasible)
             tau = self.params.tam @ self.allocator.solve(pid_wrench.as_array()).forces_n
             contact = (float(tau[0]), float(tau[1]), float(tau[5]))
-        target = request_target(request, state, self.mcfg, self.velocity_limit, contact)
+        elif isinstance(request, ForceRequest) and request.compliant_yaw:
+            # engaged push: N of the fallback's damped-only yaw, so the funnels set the
+            # heading (the plan's own yaw hold and its yaw disturbance estimate would hold it)
+            tau = self.params.tam @ self.allocator.solve(pid_wrench.as_array()).forces_n
+            compliant_n = float(tau[5])
+        target = request_target(
+            request, state, self.mcfg, self.velocity_limit, contact, compliant_n
+        )
 
         fault = 0 <= self.mcfg.fault_injection_after_steps <= self.steps
         override = np.array([self.mcfg.fault_injection_force_n, np.nan, np.nan]) if fault else None

@@ -56,6 +56,7 @@ def request_target(
     cfg: MpcConfig,
     velocity_limit: FloatArray,
     contact_xyn: tuple[float, float, float] | None = None,
+    compliant_n: float | None = None,
 ) -> MpcTarget:
     """Translate a request into references and weights for the optimiser.
 
@@ -64,7 +65,8 @@ def request_target(
     ``hold_yaw_rad`` when given. Force: body X (and Y) force fixed, sway free, depth and yaw
     held; with ``contact_xyn`` (docked: the push, the contact hold's sway force [N] and yaw
     moment [N m], as the thrusters can produce them together) X, Y and N are fixed to those
-    and only depth is held.
+    and only depth is held. ``compliant_n`` (a push with ``compliant_yaw``): the yaw moment
+    is fixed to it [N m] (the PID fallback's damped-only yaw), yaw is not held.
     """
     p = state.pose
     qp = np.asarray(cfg.pose_weight, dtype=np.float64)
@@ -102,6 +104,7 @@ def request_target(
             # the reduced Hessian well conditioned: without them qrqp finds no descent)
             fixed = np.array(contact_xyn, dtype=np.float64)
             return MpcTarget("contact", ref, zero.copy(), wp, wv, fixed)
-        fixed = np.array([request.x_n, request.y_n, np.nan])
+        n = np.nan if compliant_n is None else compliant_n
+        fixed = np.array([request.x_n, request.y_n, n])
         return MpcTarget("force", ref, zero.copy(), wp, wv, fixed)
     raise TypeError(f"controller: unknown request type {type(request).__name__}")
