@@ -34,16 +34,18 @@ class MpcDisturbanceObserverConfig(StrictModel):
 
     enabled: bool = True
     """Estimate the disturbance; when off the MPC assumes none (and keeps a steady error)."""
-    time_constant_s: Vec4 = (2.0, 1.0, 2.0, 2.0)
+    time_constant_s: Vec4 = (2.0, 0.5, 2.0, 2.0)
     """Filter time constant per DoF [s] (surge, sway, heave, yaw); longer = less noise. The
     velocity it compares with the model comes from the EKF's constant-velocity estimate
     (DVL at 5 Hz), so a short one feeds estimate noise back into the pose hold (see
     ``MpcConfig.effort_rate_weight``). Sway is the fast one: it is the axis a lateral load
-    (current, perturbation, a tether) pushes; 1 s there let a 20 N step drive the hold
-    5.4 cm off with the smoother thrust, 0.5 s 4.4 cm. Not 0.5 s: with the hard profile's
-    100 ms compute latency (which the model does not know) it closed a limit cycle with the
-    plan: hard seed 5000 swayed +-10 cm at 0.2-0.3 m/s at the recovery waypoint, the estimate
-    swinging +-30 N in antiphase, and never aligned (TIMEOUT at 400 s); with 1 s it docks."""
+    (current, perturbation, a tether) pushes, and 1 s there let a 20 N step drive the hold
+    5.4 cm off with the smoother thrust; 0.5 s keeps it at 4.4 cm. Known limit: the observer
+    takes each command as acting from its measurement's stamp, so a compute latency it does
+    not know is read as a disturbance. With the hard profile's 100 ms, 0.5 s in sway closed a
+    limit cycle with the plan (hard seed 5000: +-10 cm at 0.2-0.3 m/s at the recovery
+    waypoint, the estimate swinging +-30 N in antiphase, TIMEOUT); 1 s docks that seed but
+    breaks the 5 cm of the 20 N step."""
     limit: Vec4 = (150.0, 150.0, 150.0, 40.0)
     """Clamp on the estimate's magnitude per DoF [N, N, N, N m]."""
     max_dt_s: float = Field(0.5, gt=0)
