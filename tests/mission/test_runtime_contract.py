@@ -449,7 +449,10 @@ def test_sigterm_to_iauv_dock_stops_it_and_still_writes_the_report(tmp_path: Pat
     assert "Traceback" in rep["stop"]["traceback"]
     assert "Traceback" not in stderr
     lines = [ln for ln in stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "sigterm" in lines[0], stderr
+    # the stop is one line, the last; lines before it are the run's own warnings (e.g. an
+    # EKF lock-out recovery), each one line
+    stop = [ln for ln in lines if ln.startswith("iauv dock:")]
+    assert len(stop) == 1 and "sigterm" in stop[0] and lines[-1] == stop[0], stderr
     assert "outcome              STOPPED" in stdout
 
 
