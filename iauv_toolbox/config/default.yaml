@@ -132,6 +132,17 @@ vehicle:
 tank:
   # Extent along north, east, down [m] (paper §7: 16 x 8 x 5 m).
   size_m: [16.0, 8.0, 5.0]
+  # Known obstacles in the tank, which the mission keeps its search viewpoints clear of as
+  # of the walls (``mission.search.wall_margin_m`` from their radius). Default: the
+  # perturbation thruster beside the space in front of the panel (its 0.3 m duct along east
+  # and its post, ``sim.perturbation.position_panel_m`` at the default ``panel.pose``); a
+  # search viewpoint that the wall margin had moved next to it put the vehicle's hull
+  # against it during the yaw sweep (realistic profile, seed 7050).
+  fixtures:
+    - name: perturbation thruster
+      north_m: 13.9
+      east_m: 1.35
+      radius_m: 0.25
   # Water density [kg/m^3] (fresh tank water).
   water_density_kg_m3: 1000.0
   # Pressure at the surface [Pa].
@@ -1333,8 +1344,9 @@ mission:
     # Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-].
     max_waypoints: 10
     # Viewpoints are moved inside the tank (``tank.size_m``, NED from its corner) so the vehicle
-    # centre stays this far from every wall: turning in place (the yaw sweep, the turn towards
-    # the approach point) the hull ends sweep a circle of 0.86 m [m].
+    # centre stays this far from every wall, and this far beyond the radius of every
+    # ``tank.fixtures`` obstacle: turning in place (the yaw sweep, the turn towards the approach
+    # point) the hull ends sweep a circle of 0.86 m [m].
     wall_margin_m: 1.3
   tolerances:
     # Position tolerance at the 2 m approach / recovery waypoint [m].

@@ -72,8 +72,9 @@ class SearchConfig(StrictModel):
     """Abort (ABORTED_NO_PANEL) after this many viewpoints without mapping the panel [-]."""
     wall_margin_m: float = Field(1.3, ge=0)
     """Viewpoints are moved inside the tank (``tank.size_m``, NED from its corner) so the vehicle
-    centre stays this far from every wall: turning in place (the yaw sweep, the turn towards
-    the approach point) the hull ends sweep a circle of 0.86 m [m]."""
+    centre stays this far from every wall, and this far beyond the radius of every
+    ``tank.fixtures`` obstacle: turning in place (the yaw sweep, the turn towards the approach
+    point) the hull ends sweep a circle of 0.86 m [m]."""
 
 
 class TolerancesConfig(StrictModel):

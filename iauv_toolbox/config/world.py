@@ -15,11 +15,33 @@ from pydantic import Field, model_validator
 from .base import StrictModel, Vec3
 
 
+class FixtureConfig(StrictModel):
+    """A fixed obstacle standing in the tank, as a vertical cylinder (its plan view)."""
+
+    name: str = Field(min_length=1)
+    """What it is (for messages)."""
+    north_m: float
+    """Centre, north [m]."""
+    east_m: float
+    """Centre, east [m]."""
+    radius_m: float = Field(gt=0.0, le=5.0)
+    """Radius that encloses it in plan view [m]."""
+
+
 class TankConfig(StrictModel):
     """A rectangular tank; NED origin at its north-west-top corner (the water surface)."""
 
     size_m: Vec3 = (16.0, 8.0, 5.0)
     """Extent along north, east, down [m] (paper §7: 16 x 8 x 5 m)."""
+    fixtures: tuple[FixtureConfig, ...] = (
+        FixtureConfig(name="perturbation thruster", north_m=13.9, east_m=1.35, radius_m=0.25),
+    )
+    """Known obstacles in the tank, which the mission keeps its search viewpoints clear of as
+    of the walls (``mission.search.wall_margin_m`` from their radius). Default: the
+    perturbation thruster beside the space in front of the panel (its 0.3 m duct along east
+    and its post, ``sim.perturbation.position_panel_m`` at the default ``panel.pose``); a
+    search viewpoint that the wall margin had moved next to it put the vehicle's hull
+    against it during the yaw sweep (realistic profile, seed 7050)."""
     water_density_kg_m3: float = Field(1000.0, gt=900, lt=1100)
     """Water density [kg/m^3] (fresh tank water)."""
     atmospheric_pressure_pa: float = Field(101325.0, gt=50000, lt=150000)

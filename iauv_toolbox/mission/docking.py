@@ -157,11 +157,18 @@ class DockingMission:
         """Search viewpoints: per bearing offset, each standoff far to near, facing the rough fix;
         the list repeats if ``max_waypoints`` asks for more. A viewpoint closer than
         ``search.wall_margin_m`` to a tank wall is moved inside (and faces the rough fix from
-        there): a rough fix with a large yaw error can put it against a wall."""
+        there): a rough fix with a large yaw error can put it against a wall. One within that
+        margin of a ``tank.fixtures`` obstacle is moved radially out of it (then inside the
+        walls again), and left out if it cannot be: a wall-moved viewpoint once sat beside
+        the perturbation thruster."""
         s = self.m.search
         size = np.array(self.cfg.tank.size_m[:2], dtype=np.float64)
         lo = np.minimum(s.wall_margin_m, size / 2)
         hi = np.maximum(size - s.wall_margin_m, size / 2)
+        fixtures = [
+            (np.array([f.north_m, f.east_m]), f.radius_m + s.wall_margin_m)
+            for f in self.cfg.tank.fixtures
+        ]
         ring = []
         for off in s.bearing_offsets_deg:
             heading = rough.yaw_rad + math.radians(off)
@@ -169,11 +176,24 @@ class DockingMission:
                 p = rough.position - d * np.array([math.cos(heading), math.sin(heading), 0.0])
                 q = p.copy()
                 q[:2] = np.clip(p[:2], lo, hi)
+                for centre, keep_out in fixtures:
+                    r = q[:2] - centre
+                    dist = float(np.linalg.norm(r))
+                    if dist < keep_out:
+                        away = r / dist if dist > 1e-9 else np.array([-1.0, 0.0])
+                        q[:2] = np.clip(centre + keep_out * away, lo, hi)
+                if any(np.linalg.norm(q[:2] - c) < k - 1e-9 for c, k in fixtures):
+                    continue
                 look = heading
                 v = rough.position[:2] - q[:2]
                 if not np.allclose(q, p) and np.linalg.norm(v) > 1e-6:
                     look = math.atan2(v[1], v[0])
                 ring.append((q, look))
+        if not ring:
+            raise ValueError(
+                "mission.search: every search viewpoint is within mission.search.wall_margin_m "
+                "of a tank wall or a tank.fixtures obstacle"
+            )
         return [ring[i % len(ring)] for i in range(s.max_waypoints)]
 
     # ------------------------------------------------------------------ helpers

@@ -198,6 +198,31 @@ def test_search_viewpoints_stay_clear_of_the_tank_walls() -> None:
     assert moved > 0
 
 
+def test_search_viewpoints_stay_clear_of_the_tank_fixtures() -> None:
+    """Realistic seed 7050's rough fix (north 15.76, east 3.06, 26 deg): the wall margin moved
+    a viewpoint to 0.3 m from the perturbation thruster, whose duct the hull then struck in
+    the yaw sweep. Every viewpoint keeps ``wall_margin_m`` beyond the fixture's radius (and
+    from the walls); without the fixture one lies within 0.5 m of it."""
+    cfg = Config()
+    rough = NedPose(15.765, 3.055, 2.547, 0, 0, 0.4558)
+    (fixture,) = cfg.tank.fixtures
+    centre = np.array([fixture.north_m, fixture.east_m])
+    margin = cfg.mission.search.wall_margin_m
+    n, e = cfg.tank.size_m[:2]
+    m = DockingMission(cfg)
+    m.reset(rough)
+    assert len(m._viewpoints) == cfg.mission.search.max_waypoints
+    for p, _ in m._viewpoints:
+        assert np.linalg.norm(p[:2] - centre) >= fixture.radius_m + margin - 1e-9
+        assert margin - 1e-9 <= p[0] <= n - margin + 1e-9
+        assert margin - 1e-9 <= p[1] <= e - margin + 1e-9
+    bare = DockingMission(
+        cfg.model_copy(update={"tank": cfg.tank.model_copy(update={"fixtures": ()})})
+    )
+    bare.reset(rough)
+    assert min(np.linalg.norm(p[:2] - centre) for p, _ in bare._viewpoints) < 0.5
+
+
 def test_docked_hold_holds_the_seated_lateral_position() -> None:
     """While DOCKED the push carries the hold point for the contact hold; a perfect vehicle
     at its seated pose gets its own position back (zero deviation). ``hold_sway: false``

@@ -214,3 +214,25 @@ def test_perturbation_thruster_nozzle_at_configured_panel_position_within_1mm(
     ends = [centre + half * axis, centre - half * axis]
     assert min(np.linalg.norm(e - nozzle) for e in ends) < 1e-3
     assert abs(abs(axis @ (R @ dirn)) - 1.0) < 1e-6
+
+
+def test_the_default_tank_fixture_encloses_the_perturbation_thruster(
+    cfg: Config, model: MjPair
+) -> None:
+    """``tank.fixtures`` (what the mission keeps its viewpoints clear of) holds the
+    perturbation thruster the simulator builds at the default panel pose: in plan view every
+    point of its duct and post (cylinders: axis end points plus radius) lies within the
+    fixture's radius of its centre."""
+    m, d = model
+    (fixture,) = cfg.tank.fixtures
+    centre = np.array([fixture.north_m, fixture.east_m])
+    names = ("perturbation_thruster", "perturbation_thruster_post")
+    for name in names:
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        assert g >= 0, name
+        assert m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+        radius, half_length = m.geom_size[g][:2]
+        axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+        for end in (d.geom_xpos[g] + half_length * axis, d.geom_xpos[g] - half_length * axis):
+            ned = mj_to_ned(end)
+            assert np.linalg.norm(ned[:2] - centre) + radius <= fixture.radius_m, name
