@@ -131,6 +131,13 @@ class MpcConfig(StrictModel):
     """With ``solver = "rti_qrqp"``: times a QP is restarted from its own result when ``qrqp``
     reports convergence with a bound still broken beyond ``tolerance`` [-] (seen from cold
     guesses: 0.56 N beyond a thruster limit); after that the step fails (PID fallback)."""
+    rti_rescue_qp: Literal["daqp", "qpoases", "none"] = "daqp"
+    """QP solver that takes over a real-time iteration's QP when ``qrqp`` fails on it, from a
+    cold start, before the step falls back to the PID [-]. ``qrqp`` fails on some convex QPs
+    of this problem (condition number ~2e7): realistic seed 7011 had 12 such QPs in a row
+    (at its cap, or bounds broken by up to 20 after its restarts) and 4.9 % of its steps on
+    the fallback; DAQP (Arnström et al. 2022, a dual active-set solver for MPC QPs) solved all
+    twelve within the bounds, to the optimum qpOASES finds. ``"none"``: the step fails."""
     hessian: MpcHessian = "gauss_newton_dynamics"
     """Hessian of the Lagrangian given to the solver [-]: ``"gauss_newton"`` is ``2 J_r^T J_r``
     of the least-squares cost (PSD); ``"gauss_newton_dynamics"`` adds the exact curvature of

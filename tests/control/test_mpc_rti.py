@@ -183,3 +183,28 @@ def test_the_real_time_iterations_qp_is_convex_only_with_the_gauss_newton_hessia
         assert eig.min() >= -1e-9 * eig.max()
     else:
         assert eig.min() < -0.01 * eig.max()
+
+
+@pytest.mark.parametrize("rescue", ["daqp", "none"])
+def test_a_qp_qrqp_fails_on_is_solved_by_the_rescue_solver(rescue: str) -> None:
+    """qrqp capped at one active-set iteration fails a cold RTI step's QP (many active-set
+    changes): with the default rescue (DAQP) the step succeeds, counts one rescue and plans
+    what an uncapped qrqp plans (1e-5 N, m, rad), every force within its limit; without one
+    the step fails."""
+    ref = _controller("rti_qrqp")
+    capped = _controller("rti_qrqp", qp_max_iterations=1, rti_rescue_qp=rescue)
+    x = state_vector(STATE)
+    target = request_target(REQUEST, STATE, ref.mcfg, ref.velocity_limit, None)
+    d, f0 = np.zeros(4), np.zeros(ref.params.n_thrusters)
+    w0 = ref.problem.initial_guess(x, f0, d)
+    lam = np.zeros(ref.problem.ng + ref.problem.nx)
+    want = ref.problem.solve(x, target, d, f0, w0, lam)
+    assert want.success and want.qp_rescues == 0 and want.qp_iterations > 1
+    got = capped.problem.solve(x, target, d, f0, w0, lam)
+    if rescue == "none":
+        assert not got.success and "iterations" in got.status
+        return
+    assert got.success and got.qp_rescues == 1, got.status
+    assert np.max(np.abs(got.w - want.w)) <= 1e-5
+    assert np.all(got.forces_n <= ref.params.force_max_n + 1e-6)
+    assert np.all(got.forces_n >= ref.params.force_min_n - 1e-6)

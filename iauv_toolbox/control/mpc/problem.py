@@ -105,6 +105,8 @@ class MpcSolution:
     """Active-set iterations over those QPs (``rti_qrqp`` only; -1 otherwise)."""
     qp_restarts: int = 0
     """Restarts of a QP whose reported solution broke a bound (``rti_qrqp`` only)."""
+    qp_rescues: int = 0
+    """QPs ``qrqp`` failed that ``rti_rescue_qp`` solved (``rti_qrqp`` only)."""
 
 
 class _WallClockStop(ca.Callback):  # type: ignore[misc]
@@ -326,6 +328,7 @@ class MpcProblem:
             c.qp_max_iterations,
             c.tolerance,
             c.rti_qp_restarts,
+            rescue_solver=None if c.rti_rescue_qp == "none" else c.rti_rescue_qp,
         )
 
     def _build(self, nlp: dict[str, ca.SX], plugin: str, opts: dict[str, Any]) -> ca.Function:
@@ -507,4 +510,5 @@ class MpcProblem:
             qp_solves=r.iterations,
             qp_iterations=r.qp_iterations,
             qp_restarts=r.qp_restarts,
+            qp_rescues=r.qp_rescues,
         )

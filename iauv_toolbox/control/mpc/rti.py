@@ -66,6 +66,8 @@ class RtiResult:
         Active-set iterations over all QPs.
     qp_restarts : int
         Restarts of a QP whose reported solution broke a bound (see ``_solve_qp``).
+    qp_rescues : int
+        QPs ``qrqp`` failed that the rescue solver solved (see ``_solve_qp``).
     w : (nx,) decision vector after the last full step.
     lam_g : (ng,) constraint multipliers (the last QP's).
     lam_x : (nx,) bound multipliers (the last QP's).
@@ -79,6 +81,7 @@ class RtiResult:
     w: FloatArray
     lam_g: FloatArray
     lam_x: FloatArray
+    qp_rescues: int = 0
 
 
 class RealTimeIteration:
@@ -103,6 +106,8 @@ class RealTimeIteration:
     data : casadi.Function, optional
         A replacement for the QP data function with the same signature
         (e.g. compiled, :meth:`data_function`).
+    rescue_solver : str, optional
+        CasADi conic plugin that solves a QP ``qrqp`` failed on (``MpcConfig.rti_rescue_qp``).
     """
 
     def __init__(
@@ -116,6 +121,7 @@ class RealTimeIteration:
         feasibility_tolerance: float,
         qp_restarts: int,
         data: ca.Function | None = None,
+        rescue_solver: str | None = None,
     ) -> None:
         self.nx, self.ng = int(w.numel()), int(g.numel())
         lam_g = ca.SX.sym("lam_g", self.ng)
@@ -146,6 +152,16 @@ class RealTimeIteration:
         self.qp_restarts = qp_restarts
         # q and p are empty: left unbound; x0 is bound (zero, or the result on a restart)
         self._qp = FunctionBuffers(self.qp, unbound=("q", "p"))
+        self._h_sparsity, self._a_sparsity = h.sparsity(), jac.sparsity()
+        self.rescue: ca.Function | None = None
+        """Second QP solver for a QP ``qrqp`` failed on (None: the step fails)."""
+        if rescue_solver is not None:
+            self.rescue = ca.conic(
+                "rti_qp_rescue",
+                rescue_solver,
+                {"h": self._h_sparsity, "a": self._a_sparsity},
+                {"error_on_fail": False},
+            )
 
     @property
     def data(self) -> ca.Function:
@@ -185,6 +201,7 @@ class RealTimeIteration:
         lam_x = np.zeros(self.nx) if lam_x0 is None else np.asarray(lam_x0, dtype=np.float64)
         started = time.perf_counter()
         status, success, qp_iter, done, restarts = MAX_ITER_STATUS, False, 0, 0, 0
+        rescues = 0
         data, qp = self._data, self._qp
         d_in, d_out, q_in, q_out = data.inputs, data.outputs, qp.inputs, qp.outputs
         d_in["p"][:] = p
@@ -204,6 +221,13 @@ class RealTimeIteration:
             q_in["lam_a0"][:] = lam_g
             q_in["lam_x0"][:] = lam_x
             success, status, n_iter, n_restart = self._solve_qp()
+            if not success and self.rescue is not None:
+                success, rescue_status = self._rescue_qp()
+                if success:
+                    rescues += 1
+                    status = rescue_status
+                else:
+                    status = f"{status}; rescue: {rescue_status}"
             done += 1
             qp_iter += n_iter
             restarts += n_restart
@@ -215,7 +239,7 @@ class RealTimeIteration:
             if budget_s is not None and time.perf_counter() - started > budget_s:
                 status, success = STOPPED_STATUS, False
                 break
-        return RtiResult(success, status, done, qp_iter, restarts, w, lam_g, lam_x)
+        return RtiResult(success, status, done, qp_iter, restarts, w, lam_g, lam_x, rescues)
 
     def _solve_qp(self) -> tuple[bool, str, int, int]:
         """The QP on the bound inputs: ``(success, status, active-set iterations, restarts)``,
@@ -248,3 +272,45 @@ class RealTimeIteration:
             q_in["lam_x0"][:] = q_out["lam_x"]
             q_in["lam_a0"][:] = q_out["lam_a"]
         return False, "QP_Bounds_Violated", n_iter, self.qp_restarts
+
+    def _rescue_qp(self) -> tuple[bool, str]:
+        """The QP on the bound inputs by the rescue solver, from a cold start: ``(success,
+        status)``; a solution within the bounds (as ``_solve_qp`` checks) is written to the QP
+        buffer's outputs.
+
+        ``qrqp`` also fails on convex QPs of this problem (condition number ~2e7): at its
+        iteration cap, or reporting a step that breaks a thruster or velocity bound by up to
+        20 units after its restarts (12 QPs of realistic seed 7011, 4.9 % of that trial's
+        steps on the PID fallback). DAQP, a dual active-set solver for MPC QPs, solved all 12
+        within the bounds to 5e-12 with the optimum qpOASES finds.
+        """
+        assert self.rescue is not None
+        q_in, q_out = self._qp.inputs, self._qp.outputs
+        out = self.rescue(
+            h=ca.DM(self._h_sparsity, q_in["h"]),
+            g=q_in["g"],
+            a=ca.DM(self._a_sparsity, q_in["a"]),
+            lba=q_in["lba"],
+            uba=q_in["uba"],
+            lbx=q_in["lbx"],
+            ubx=q_in["ubx"],
+        )
+        st = self.rescue.stats()
+        status = str(st.get("return_status", "rescue QP failed"))
+        if not st.get("success", False):
+            return False, status
+        x = np.asarray(out["x"], dtype=np.float64).ravel()
+        lbx, ubx = q_in["lbx"], q_in["ubx"]
+        tol = self.feasibility_tolerance
+        with np.errstate(invalid="ignore"):  # inf - inf on unbounded entries
+            feasible = bool(
+                np.all(np.isfinite(x))
+                and np.all(x >= lbx - tol * (1.0 + np.abs(lbx)))
+                and np.all(x <= ubx + tol * (1.0 + np.abs(ubx)))
+            )
+        if not feasible:
+            return False, "rescue broke a bound"
+        q_out["x"][:] = x
+        q_out["lam_a"][:] = np.asarray(out["lam_a"], dtype=np.float64).ravel()
+        q_out["lam_x"][:] = np.asarray(out["lam_x"], dtype=np.float64).ravel()
+        return True, "Solve_Succeeded"
