@@ -201,7 +201,9 @@ class Allocator:
         self.order = np.array(prio + rest, dtype=np.intp)
         res = config.reserve
         self.reserve = np.array([getattr(res, a, 0.0) for a in WRENCH_AXES], dtype=np.float64)
-        self.reserve[[i for i in range(6) if i not in set(rows.tolist())]] = 0.0
+        unallocated = np.ones(6, dtype=bool)
+        unallocated[rows] = False
+        self.reserve[unallocated] = 0.0
         self.force_min_n = -self.thruster_model.max_reverse_n.copy()
         self.force_max_n = self.thruster_model.max_forward_n.copy()
         self._bounds = feasibility_bounds(self.force_min_n, self.force_max_n)

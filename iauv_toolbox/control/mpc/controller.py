@@ -204,16 +204,17 @@ class MpcController:
         pid_wrench = self.fallback.step(state, request)  # kept warm every step
         contact = None
         compliant_n = None
-        if ContactHold.applies(request):
-            # docked: X, Y, N of the fallback's push + contact hold, as the thrusters can
-            # produce them together (allocated: saturation scales them, never infeasible)
+        docked = ContactHold.applies(request)
+        if docked or (isinstance(request, ForceRequest) and request.compliant_yaw):
+            # the fallback's wrench as the thrusters can produce it (allocated: saturation
+            # scales it, never infeasible). Docked: X, Y, N of its push + contact hold.
+            # Engaged push: N of its damped-only yaw, so the funnels set the heading (the
+            # plan's own yaw hold and its yaw disturbance estimate would hold it)
             tau = self.params.tam @ self.allocator.solve(pid_wrench.as_array()).forces_n
-            contact = (float(tau[0]), float(tau[1]), float(tau[5]))
-        elif isinstance(request, ForceRequest) and request.compliant_yaw:
-            # engaged push: N of the fallback's damped-only yaw, so the funnels set the
-            # heading (the plan's own yaw hold and its yaw disturbance estimate would hold it)
-            tau = self.params.tam @ self.allocator.solve(pid_wrench.as_array()).forces_n
-            compliant_n = float(tau[5])
+            if docked:
+                contact = (float(tau[0]), float(tau[1]), float(tau[5]))
+            else:
+                compliant_n = float(tau[5])
         target = request_target(
             request, state, self.mcfg, self.velocity_limit, contact, compliant_n
         )

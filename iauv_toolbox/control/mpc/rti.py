@@ -253,9 +253,6 @@ class RealTimeIteration:
         """
         qp = self._qp
         q_in, q_out = qp.inputs, qp.outputs
-        lbx, ubx = q_in["lbx"], q_in["ubx"]
-        tol_lo = self.feasibility_tolerance * (1.0 + np.abs(lbx))
-        tol_hi = self.feasibility_tolerance * (1.0 + np.abs(ubx))
         n_iter = 0
         for restart in range(self.qp_restarts + 1):
             qp()
@@ -264,14 +261,24 @@ class RealTimeIteration:
             if not st.get("success", False):
                 return False, str(st.get("return_status", "QP failed")), n_iter, restart
             x = q_out["x"]
-            with np.errstate(invalid="ignore"):  # inf - inf on unbounded entries
-                feasible = bool(np.all(x >= lbx - tol_lo) and np.all(x <= ubx + tol_hi))
-            if feasible:
+            if self._within_bounds(x):
                 return True, "Solve_Succeeded", n_iter, restart
             q_in["x0"][:] = x  # restart from the result: its point and active set
             q_in["lam_x0"][:] = q_out["lam_x"]
             q_in["lam_a0"][:] = q_out["lam_a"]
         return False, "QP_Bounds_Violated", n_iter, self.qp_restarts
+
+    def _within_bounds(self, x: FloatArray) -> bool:
+        """``x`` finite and within the QP's simple bounds to ``feasibility_tolerance``
+        (relative to 1 + |bound|)."""
+        lbx, ubx = self._qp.inputs["lbx"], self._qp.inputs["ubx"]
+        tol = self.feasibility_tolerance
+        with np.errstate(invalid="ignore"):  # inf - inf on unbounded entries
+            return bool(
+                np.all(np.isfinite(x))
+                and np.all(x >= lbx - tol * (1.0 + np.abs(lbx)))
+                and np.all(x <= ubx + tol * (1.0 + np.abs(ubx)))
+            )
 
     def _rescue_qp(self) -> tuple[bool, str]:
         """The QP on the bound inputs by the rescue solver, from a cold start: ``(success,
@@ -300,15 +307,7 @@ class RealTimeIteration:
         if not st.get("success", False):
             return False, status
         x = np.asarray(out["x"], dtype=np.float64).ravel()
-        lbx, ubx = q_in["lbx"], q_in["ubx"]
-        tol = self.feasibility_tolerance
-        with np.errstate(invalid="ignore"):  # inf - inf on unbounded entries
-            feasible = bool(
-                np.all(np.isfinite(x))
-                and np.all(x >= lbx - tol * (1.0 + np.abs(lbx)))
-                and np.all(x <= ubx + tol * (1.0 + np.abs(ubx)))
-            )
-        if not feasible:
+        if not self._within_bounds(x):
             return False, "rescue broke a bound"
         q_out["x"][:] = x
         q_out["lam_a"][:] = np.asarray(out["lam_a"], dtype=np.float64).ravel()
