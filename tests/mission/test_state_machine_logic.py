@@ -223,6 +223,17 @@ def test_search_viewpoints_stay_clear_of_the_tank_fixtures() -> None:
     assert min(np.linalg.norm(p[:2] - centre) for p, _ in bare._viewpoints) < 0.5
 
 
+def test_a_fixture_leaving_no_viewpoint_is_refused_by_name() -> None:
+    """Fixtures whose keep-outs cover the whole tank leave no search viewpoint: the mission
+    refuses to start, naming the settings, instead of searching from inside an obstacle."""
+    posts = [
+        {"name": f"post {n}", "north_m": n, "east_m": 4.0, "radius_m": 5.0} for n in (3, 8, 13)
+    ]
+    m = DockingMission(load_config(overrides={"tank": {"fixtures": posts}}))
+    with pytest.raises(ValueError, match=r"mission\.search.*tank\.fixtures"):
+        m.reset(NedPose(14.0, 4.0, 3.0, 0, 0, 0.0))
+
+
 def test_docked_hold_holds_the_seated_lateral_position() -> None:
     """While DOCKED the push carries the hold point for the contact hold; a perfect vehicle
     at its seated pose gets its own position back (zero deviation). ``hold_sway: false``
