@@ -43,6 +43,7 @@ class BoardClock:
         self.timesyncs = 0
         self._envelope: float | None = None
         self._last_board_s: dict[str, float] = {}
+        self._last_receipt_s: dict[str, float] = {}
         self._trips: deque[tuple[float, float]] = deque(maxlen=window)  # (rtt, offset)
         self.reboot_events: deque[dict[str, float | str]] = deque(maxlen=8)
         """The last reboots seen: stream, the stamp before and after, companion time."""
@@ -57,6 +58,14 @@ class BoardClock:
         A stamp that, mapped with the current offset, lies more than ``max_future_s`` ahead
         of its receipt is impossible (a corrupted or forged field): it is reported and changes
         nothing, so one bad stamp cannot drag the clock.
+
+        Before the offset is known such a stamp cannot be told, so a step back is a reboot
+        only if the board can have booted since the stream's previous message: ``board_s``
+        (its time since boot) at most the companion time since that message, plus
+        ``reboot_jump_s``. Otherwise the previous stamp was the impossible one (lossy-link
+        test: a forged ATTITUDE 3600 s ahead as the thruster board's first, then 3.35 s
+        50 ms later, once counted as a reboot): it is counted as a future stamp, and the
+        envelope it set is dropped.
         """
         d = companion_s - board_s
         if self.offset_s is not None and d < self.offset_s - self.max_future_s:
@@ -65,15 +74,21 @@ class BoardClock:
         rebooted = False
         last = self._last_board_s.get(stream)
         if last is not None and board_s < last - self.reboot_jump_s:
-            self.reboots += 1
-            self.reboot_events.append(
-                {"stream": stream, "before_s": last, "after_s": board_s, "at_s": companion_s}
-            )
+            since_s = companion_s - self._last_receipt_s[stream]
+            if board_s <= since_s + self.reboot_jump_s:  # booted since the last message
+                self.reboots += 1
+                self.reboot_events.append(
+                    {"stream": stream, "before_s": last, "after_s": board_s, "at_s": companion_s}
+                )
+                self._trips.clear()
+                self._last_board_s.clear()
+                self._last_receipt_s.clear()
+                rebooted = True
+            else:  # the previous stamp lay ahead of the board's own clock
+                self.future_stamps += 1
             self._envelope = None
-            self._trips.clear()
-            self._last_board_s.clear()
-            rebooted = True
         self._last_board_s[stream] = board_s
+        self._last_receipt_s[stream] = companion_s
         self._envelope = d if self._envelope is None else min(self._envelope, d)
         if not self._trips:
             self.offset_s = self._envelope

@@ -64,3 +64,17 @@ def test_one_stamp_from_the_future_cannot_drag_the_clock() -> None:
     assert clk.offset_s == pytest.approx(3.0)
     assert clk.observe(1.05, 4.05, "ATTITUDE") == "ok"
     assert clk.future_stamps == 1 and clk.reboots == 0
+
+
+def test_a_forged_first_stamp_is_not_taken_for_a_reboot() -> None:
+    """Before the offset is known a stamp an hour ahead cannot be refused. The board's next
+    stamp, 50 ms later and an hour behind, cannot come from a board booted since (its 3.35 s
+    of uptime exceed the 50 ms since): the forged one is counted as a future stamp, no reboot,
+    and the mapping comes from the genuine stamps (lossy-link test, thruster board)."""
+    clk = BoardClock(reboot_jump_s=1.0)
+    assert clk.observe(3603.3, 0.40, "ATTITUDE") == "ok"  # forged, first of its board
+    assert clk.observe(3.35, 0.45, "ATTITUDE") == "ok"
+    assert clk.reboots == 0 and clk.future_stamps == 1 and not clk.reboot_events
+    for k in range(1, 20):
+        clk.observe(3.35 + 0.05 * k, 0.45 + 0.05 * k, "ATTITUDE")
+    assert clk.offset_s == pytest.approx(0.45 - 3.35, abs=1e-9)
