@@ -80,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(chk, str):
             return _fail(chk)
         target = chk
+    if Path(args.recording).is_dir():
+        return _fail(
+            f"{args.recording}: is a folder, not a recording (the .mcap file iauv dock "
+            "--record writes)"
+        )
     try:
         rec = read_recording(args.recording)
     except RecordingError as err:

@@ -113,8 +113,9 @@ def _out_problem(out: Path) -> str | None:
         return f"--out {str(out)!r} already exists; iauv tune never overwrites a file"
     if out.suffix.lower() not in (".yaml", ".yml"):
         return f"--out {str(out)!r} must end in .yaml or .yml"
-    problem = folder_problem(out.parent if str(out.parent) else Path("."))
-    return None if problem is None else f"--out {str(out)!r}: folder {problem}"
+    folder = out.parent if str(out.parent) else Path(".")
+    problem = folder_problem(folder)
+    return None if problem is None else f"--out {str(out)!r}: its folder {str(folder)!r} {problem}"
 
 
 def _bandwidths(args: argparse.Namespace) -> dict[str, float] | str:
@@ -207,6 +208,11 @@ def run(args: argparse.Namespace) -> int:
     if args.from_recording is not None:
         from ..runtime.recording import RecordingError, read_recording
 
+        if Path(args.from_recording).is_dir():
+            return _err(
+                f"--from-recording {args.from_recording}: is a folder, not a recording "
+                "(the .mcap file iauv dock --record writes)"
+            )
         try:
             rec = read_recording(args.from_recording)
         except RecordingError as err:

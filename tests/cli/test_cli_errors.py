@@ -214,6 +214,10 @@ def test_detect_directory_as_image_says_folder(tmp_path: Path) -> None:
     assert_one_line_error(run_cli("detect", tmp_path), "is a folder")
 
 
+def test_replay_directory_as_recording_says_folder(tmp_path: Path) -> None:
+    assert_one_line_error(run_cli("replay", tmp_path), str(tmp_path), "is a folder")
+
+
 def test_detect_finds_the_panel_in_a_16_bit_png_holding_12_bit_values(
     tmp_path: Path, photo_rgb: np.ndarray
 ) -> None:

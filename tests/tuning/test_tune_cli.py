@@ -127,6 +127,20 @@ def test_a_missing_recording_is_one_line_naming_the_flag(tmp_path: Path) -> None
     assert not (tmp_path / "o.yaml").exists()
 
 
+def test_a_folder_given_as_the_recording_says_folder(tmp_path: Path) -> None:
+    r = run_cli("tune", "--out", tmp_path / "o.yaml", "--from-recording", tmp_path)
+    assert_one_line_error(r, "--from-recording", str(tmp_path), "is a folder")
+    assert not (tmp_path / "o.yaml").exists()
+
+
+def test_an_out_inside_a_file_names_that_file_as_its_folder(tmp_path: Path) -> None:
+    f = tmp_path / "notes.txt"
+    f.write_text("precious")
+    r = run_cli("tune", "--out", f / "o.yaml")
+    assert_one_line_error(r, "--out", f"its folder {str(f)!r}", "not a folder")
+    assert f.read_text() == "precious" and "step tests" not in r.out
+
+
 def test_a_file_that_is_not_a_recording_is_one_line_naming_the_flag(tmp_path: Path) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(b"not an mcap file at all")
