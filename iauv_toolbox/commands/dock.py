@@ -157,6 +157,13 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None:
         from ..runtime.recording import RecordingError, check_record_path
 
+        if Path(args.record).is_dir():
+            print(
+                f"iauv dock: --record {args.record}: is a folder; give the path of a new "
+                ".mcap file",
+                file=sys.stderr,
+            )
+            return 2
         try:
             check_record_path(args.record)
         except RecordingError as err:

@@ -214,6 +214,13 @@ def test_detect_directory_as_image_says_folder(tmp_path: Path) -> None:
     assert_one_line_error(run_cli("detect", tmp_path), "is a folder")
 
 
+def test_dock_record_into_a_folder_says_folder_before_the_mission(tmp_path: Path) -> None:
+    (tmp_path / "rec").mkdir()
+    r = run_cli("dock", "--record", tmp_path / "rec", "--out", tmp_path / "o")
+    assert_one_line_error(r, "--record", "is a folder")
+    assert r.out == "" and not any((tmp_path / "rec").iterdir())
+
+
 def test_replay_directory_as_recording_says_folder(tmp_path: Path) -> None:
     assert_one_line_error(run_cli("replay", tmp_path), str(tmp_path), "is a folder")
 
