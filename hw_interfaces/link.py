@@ -3,8 +3,8 @@
 A :class:`Link` is used from one thread at a time for receiving; :meth:`Link.send` is
 thread-safe. Corrupted bytes never raise: pymavlink returns them as ``BAD_DATA`` (bad CRC,
 bad prefix, bad signature, REFERENCE §5), which the link counts and drops. Every frame sent
-and received is appended to the optional ``.tlog`` (an 8-byte big-endian microsecond time
-followed by the raw frame: what ``mavlogdump.py`` reads).
+and received is written to the optional ``.tlog`` (an 8-byte big-endian microsecond time
+followed by the raw frame: what ``mavlogdump.py`` reads); the file holds this link only.
 """
 
 from __future__ import annotations
@@ -38,7 +38,10 @@ class Link:
     system_id, component_id : int
         Who this end is (its messages carry these unless :meth:`send` names another component).
     tlog : path, optional
-        Append every frame sent and received to this telemetry log.
+        Write every frame sent and received to this telemetry log. An existing file is
+        replaced, never appended to (frames of another session would follow this one's in
+        it): whether it may be replaced is the caller's to check (``--force``) before the
+        link opens.
     """
 
     def __init__(
@@ -80,7 +83,7 @@ class Link:
         if tlog is not None:
             p = Path(tlog)
             p.parent.mkdir(parents=True, exist_ok=True)
-            self._tlog = open(p, "ab")  # noqa: SIM115 - closed in close()
+            self._tlog = open(p, "wb")  # noqa: SIM115 - closed in close()
         self._closed = False
         self._save_warned = False
         self.signing: Signing | None = None

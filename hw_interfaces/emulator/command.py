@@ -116,9 +116,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--tlog",
         metavar="FILE",
-        help="telemetry log of the whole link (default: link.tlog in --out; 'none' for none)",
+        help="telemetry log of the whole link (default: link.tlog in --out; 'none' for none); "
+        "an existing file is refused before anything starts unless --force",
     )
-    p.add_argument("--out", default="runs/boards", help="output folder (default: runs/boards)")
+    p.add_argument(
+        "--out",
+        default="runs/boards",
+        help="output folder (default: runs/boards); created, and checked to be writable before "
+        "anything starts. A folder that already holds a run's outputs (report.json, "
+        "ground_truth.json, link.tlog) is refused unless --force",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the outputs of an earlier run in --out and an existing --tlog file "
+        "(the telemetry log is written anew, never appended to)",
+    )
     p.set_defaults(func=run)
 
 
@@ -183,13 +196,34 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
     return {"mavlink": mav} if mav else {}
 
 
-def _check_writable(out: Path) -> None:
-    """Raise UsageError unless ``out`` can be created and written to."""
+#: Files a run writes into --out (``link.tlog`` only when --tlog is not given).
+OUTPUTS = ("report.json", "ground_truth.json")
+
+
+def _check_outputs(out: Path, tlog: str | None, force: bool) -> None:
+    """Raise UsageError unless the run's outputs can be written without replacing an earlier
+    run's: ``out`` must be a folder that takes files and holds none of its outputs, and an
+    explicit ``tlog`` must not exist, unless ``force`` (then they are replaced)."""
+    from iauv_toolbox.commands._common import check_out_dir
     from iauv_toolbox.runtime.outputs import folder_problem
 
-    problem = folder_problem(out)
+    outputs = OUTPUTS + (("link.tlog",) if tlog is None else ())
+    problem = check_out_dir(out, outputs, force)
     if problem is not None:
-        raise UsageError(f"--out {str(out)!r} {problem}")
+        raise UsageError(problem)
+    if tlog is None or tlog == "none":
+        return
+    p = Path(tlog)
+    if p.is_dir():
+        raise UsageError(f"--tlog {tlog!r}: is a folder; give the path of a telemetry log file")
+    if (p.exists() or p.is_symlink()) and not force:
+        raise UsageError(
+            f"--tlog {tlog!r} already exists; choose another file or pass --force to replace it"
+        )
+    parent = p.parent if str(p.parent) else Path(".")
+    problem = folder_problem(parent)
+    if problem is not None:
+        raise UsageError(f"--tlog {tlog!r}: folder {str(parent)!r} {problem}")
 
 
 def _fail(msg: str) -> int:
@@ -217,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
         names = [b.name for b in cfg.mavlink.boards]
         reboots = [parse_reboot(r, names) for r in args.reboot]
         out = Path(args.out)
-        _check_writable(out)
+        _check_outputs(out, args.tlog, args.force)
     except UsageError as err:
         return _fail(str(err))
 

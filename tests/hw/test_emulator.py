@@ -593,6 +593,71 @@ def test_bad_flags_are_one_line_errors(tmp_path: Path, args: list[str], names: s
     assert p.stderr.strip().count("\n") == 0 and names in p.stderr, p.stderr
 
 
+@pytest.mark.parametrize("name", ["report.json", "ground_truth.json", "link.tlog"])
+def test_out_holding_an_earlier_run_is_refused_before_anything_starts(
+    tmp_path: Path, name: str
+) -> None:
+    """An --out folder holding one of the run's outputs is refused without --force: one line
+    naming --out and the folder, exit 2, the simulator never started, the file untouched."""
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / name).write_bytes(b"earlier run")
+    cmd = [sys.executable, "-m", "iauv_toolbox.cli", "boards", "--out", str(out)]
+    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0, p.stderr
+    assert "--out" in p.stderr and str(out) in p.stderr and name in p.stderr, p.stderr
+    assert "--force" in p.stderr and p.stdout == ""  # no start line: nothing ran
+    assert (out / name).read_bytes() == b"earlier run"
+    assert sorted(x.name for x in out.iterdir()) == [name]
+
+
+def test_existing_tlog_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    """--tlog naming an existing file (however unrelated) is refused without --force, before
+    the simulator starts: one line naming --tlog and the file, exit 2, the file untouched; a
+    folder given as --tlog is refused too."""
+    tlog = tmp_path / "notes.bin"
+    tlog.write_bytes(b"unrelated")
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "iauv_toolbox.cli", "boards", "--out", str(out)]
+    p = subprocess.run(
+        cmd + ["--tlog", str(tlog)], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+    assert p.returncode == 2
+    assert p.stderr.strip().count("\n") == 0, p.stderr
+    assert "--tlog" in p.stderr and str(tlog) in p.stderr and "--force" in p.stderr, p.stderr
+    assert p.stdout == ""
+    assert tlog.read_bytes() == b"unrelated"
+    assert not (out / "report.json").exists()
+    p = subprocess.run(
+        cmd + ["--tlog", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+    assert p.returncode == 2 and p.stderr.strip().count("\n") == 0, p.stderr
+    assert "--tlog" in p.stderr and "is a folder" in p.stderr, p.stderr
+
+
+def test_force_replaces_the_earlier_run_and_its_tlog(
+    tmp_path: Path, boards: Callable[..., Boards]
+) -> None:
+    """With --force the earlier report is replaced and the telemetry log is written anew
+    (not appended to): it starts with this run's first frame, a time stamp of this run."""
+    out = tmp_path / "run0" / "out"  # the folder the fixture's first run writes to
+    out.mkdir(parents=True)
+    (out / "report.json").write_text('{"earlier": true}')
+    (out / "link.tlog").write_bytes(b"earlier run's frames")
+    t0 = time.time()
+    b = boards("--no-camera", "--wait-for-companion-s", "1", "--force")
+    assert b.out == out
+    _, err = b.proc.communicate(timeout=60)
+    assert b.proc.returncode == 2 and "wait_for_companion_s" in err, err  # no companion here
+    assert json.loads((out / "report.json").read_text())["end_reason"] == "no_companion"
+    data = (out / "link.tlog").read_bytes()
+    assert b"earlier run" not in data and len(data) > 8
+    stamp_s = int.from_bytes(data[:8], "big") / 1e6
+    assert t0 - 1.0 <= stamp_s <= time.time() + 1.0
+    assert data[8] == 0xFD  # a MAVLink 2 frame follows the stamp
+
+
 def test_boards_help_works() -> None:
     """`iauv boards --help` lists the flags."""
     p = subprocess.run(
