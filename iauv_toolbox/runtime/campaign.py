@@ -7,12 +7,16 @@ uses seed ``seed + i``; which trials have the perturbation thruster on is drawn 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import multiprocessing as mp
+import signal
+import sys
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -61,9 +65,18 @@ WORKER_THREAD_ENV = {
 
 
 def _init_worker() -> None:
-    """Worker start-up (before any trial): one thread per library, see WORKER_THREAD_ENV."""
+    """Worker start-up (before any trial): SIGINT ignored, one thread per library (see
+    WORKER_THREAD_ENV).
+
+    A terminal's Ctrl-C reaches the whole process group: only the parent handles it (it stops
+    the workers, :func:`_stop_workers`); a worker that took it too printed a KeyboardInterrupt
+    traceback of its own.
+    """
     import os
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # spawned while the parent held SIGINT blocked (see _no_sigint): now ignored, let it in
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     for k, v in WORKER_THREAD_ENV.items():
         os.environ.setdefault(k, v)
     try:
@@ -72,6 +85,64 @@ def _init_worker() -> None:
         cv2.setNumThreads(1)
     except ImportError:  # pragma: no cover - OpenCV is a dependency
         pass
+
+
+def _pool_trial(
+    cfg_dict: dict[str, Any],
+    seed: int,
+    perturbation: bool,
+    backend: str,
+    out_dir: str | None,
+    profile: str = "nominal",
+) -> dict[str, Any]:
+    """:func:`_run_one` in a pool worker. SIGTERM (the parent stopping the campaign) stops a
+    running trial in an orderly way (``SystemExit`` from the trial back end); the worker then
+    ends, rather than take the next trial from the pool's queue."""
+    import os
+
+    try:
+        return _run_one(cfg_dict, seed, perturbation, backend, out_dir, profile)
+    except SystemExit as err:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(err.code if isinstance(err.code, int) else 143)
+
+
+@contextlib.contextmanager
+def _no_sigint() -> Iterator[None]:
+    """SIGINT held back (blocked, not lost) in this thread: worker processes spawned meanwhile
+    start with it blocked, so a Ctrl-C while they import cannot interrupt them before
+    :func:`_init_worker` ignores it; the parent takes a pending one when this ends."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+#: How long stopped workers get to end after SIGTERM before they are killed [s].
+STOP_GRACE_S = 5.0
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop the pool at once: pending trials cancelled, running ones not waited for — each
+    worker gets SIGTERM (a trial in its loop stops with a neutral command, as ``iauv dock``
+    does), then SIGKILL after :data:`STOP_GRACE_S`. Another Ctrl-C meanwhile is held back."""
+    with _no_sigint():
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in procs:
+            if proc.is_alive():
+                proc.terminate()
+        deadline = time.monotonic() + STOP_GRACE_S
+        for proc in procs:
+            proc.join(max(0.0, deadline - time.monotonic()))
+            if proc.is_alive():
+                proc.kill()
+                proc.join(1.0)
 
 
 def _run_one(
@@ -250,8 +321,10 @@ def run_campaign(
     ``realtime_factor``, :func:`trial_timing`).
 
     With ``out_dir`` every finished trial's row is appended to ``trials.jsonl`` at once, so an
-    interrupted campaign loses at most the trials in flight; ``resume=True`` keeps the rows
-    found there and runs only the missing trials (the campaign's identity in
+    interrupted campaign loses at most the trials in flight (on Ctrl-C the local engine's
+    workers ignore it; this process cancels the pending trials, terminates the running ones
+    without waiting for them and lets the ``KeyboardInterrupt`` through); ``resume=True``
+    keeps the rows found there and runs only the missing trials (the campaign's identity in
     ``campaign_plan.json`` — configuration, back end, seed, fraction, trial count — must match,
     else :class:`CampaignFolderError` names what differs). A resumed campaign appends to
     ``trials.jsonl`` and leaves ``campaign_plan.json`` as it is. Without ``resume`` a folder
@@ -324,15 +397,22 @@ def run_campaign(
                 finished(_run_one(cfg_dict, s, pert, backend, trial_dir(s), profile))
         else:
             ctx = mp.get_context("spawn")
-            with ProcessPoolExecutor(
+            pool = ProcessPoolExecutor(
                 max_workers=workers, mp_context=ctx, initializer=_init_worker
-            ) as pool:
-                futs = [
-                    pool.submit(_run_one, cfg_dict, s, p, backend, trial_dir(s), profile)
-                    for s, p in todo
-                ]
+            )
+            try:
+                with _no_sigint():  # submit() spawns the workers
+                    futs = [
+                        pool.submit(_pool_trial, cfg_dict, s, p, backend, trial_dir(s), profile)
+                        for s, p in todo
+                    ]
                 for f in as_completed(futs):
                     finished(f.result())
+            except BaseException:  # Ctrl-C, a broken pool: the rows so far stay in trials.jsonl
+                bar(None)
+                _stop_workers(pool)
+                raise
+            pool.shutdown()
     elif engine == "ray":
         _run_ray(cfg_dict, todo, backend, workers, trial_dir, finished, profile)
     else:

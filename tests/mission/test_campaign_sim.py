@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -68,6 +70,77 @@ def test_short_campaign_every_trial_docks(tmp_path: Path) -> None:
     ]
     with pytest.raises(ValueError, match="differs in seed"):
         run_campaign(cfg, 3, 101, 0.67, workers=1, out_dir=tmp_path, progress=False, resume=True)
+
+
+def _group_alive(pgid: int) -> list[int]:
+    """Processes of process group ``pgid`` that have not ended (zombies count as ended)."""
+    alive = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            alive.append(int(entry.name))
+    return alive
+
+
+def test_ctrl_c_stops_a_local_campaign_at_once_with_one_line(tmp_path: Path) -> None:
+    """Ctrl-C on a terminal signals the whole process group: once a trial has finished, SIGINT
+    to the group of ``iauv campaign`` (spawned workers) ends it within seconds, the running
+    trial not waited for, with exit 130 and one line, every process of the group gone, and
+    the finished row kept in trials.jsonl. Two trials on two workers: the worker that
+    finished first sits idle in the pool's queue, where SIGINT once printed its traceback."""
+    out = tmp_path / "c"
+    env = dict(os.environ, MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
+    cmd = [sys.executable, "-m", "iauv_toolbox.cli", "campaign", "--trials", "2"]
+    cmd += ["--workers", "2", "--hold-s", "1", "--seed", "100", "--out", str(out)]
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        start_new_session=True,  # its own process group, as a shell's job is
+    )
+    jsonl = out / "trials.jsonl"
+    try:
+        deadline = time.monotonic() + 600
+        while time.monotonic() < deadline and proc.poll() is None:
+            if jsonl.exists() and jsonl.read_text().count("\n") >= 1:
+                break
+            time.sleep(0.2)
+        assert proc.poll() is None, "the campaign ended before it could be interrupted"
+        rows_before = jsonl.read_text().splitlines()
+        assert len(rows_before) == 1, rows_before  # the other trial is still running
+        t_sent = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+        waited = time.monotonic() - t_sent
+        while _group_alive(proc.pid) and time.monotonic() - t_sent < 20.0:
+            time.sleep(0.1)
+        left = _group_alive(proc.pid)
+        gone = time.monotonic() - t_sent
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        for pid in _group_alive(proc.pid):
+            os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == 130, stdout + stderr
+    assert waited < 20.0 and not left and gone < 20.0, (waited, left, gone)
+    assert "Traceback" not in stderr and "KeyboardInterrupt" not in stderr, stderr
+    # the stop is one line, the last; lines before it are the progress bar's (stderr is not a
+    # terminal here) and the trials' own warnings, each one line
+    lines = [ln for ln in stderr.replace("\r", "\n").splitlines() if ln.strip()]
+    stop = [ln for ln in lines if ln.startswith("iauv campaign:")]
+    assert stop == ["iauv campaign: interrupted"] and lines[-1] == stop[0], stderr
+    rows = jsonl.read_text().splitlines()
+    assert rows == rows_before and json.loads(rows[0])["seed"] in (100, 101)
+    assert not (out / "campaign.json").exists()
 
 
 def test_ray_engine_runs_the_trials_as_ray_tasks(tmp_path: Path) -> None:
