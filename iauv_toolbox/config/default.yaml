@@ -3,6 +3,7 @@
 # Unknown keys are errors. Keys you leave out keep these defaults.
 # The vehicle.
 vehicle:
+  # Name of the vehicle: the simulator's MuJoCo model is ``iauv_<name>``.
   name: girona500
   # Rigid-body (dry) mass [kg]; gravity and buoyancy act on this mass only.
   mass_kg: 98.0
@@ -1259,9 +1260,9 @@ control:
       limit: [150.0, 150.0, 150.0, 40.0]
       # A control interval longer than this skips the update (a pause, not a disturbance) [s].
       max_dt_s: 0.5
-    # Testing aid: from this many steps on every solve is given an infeasible thrust demand
-    # (a body X force of ``fault_injection_force_n``), so the solver fails and the PID fallback
-    # runs. -1 = off.
+    # Testing aid: from this many control steps on [-], every solve is given an infeasible
+    # thrust demand (a body X force of ``fault_injection_force_n``), so the solver fails and the
+    # PID fallback runs. -1 = off.
     fault_injection_after_steps: -1
     # The infeasible body X force demanded by fault injection [N].
     fault_injection_force_n: 10000.0

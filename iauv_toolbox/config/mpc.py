@@ -187,9 +187,9 @@ class MpcConfig(StrictModel):
     """Online estimate of a constant body-frame disturbance."""
 
     fault_injection_after_steps: int = Field(-1, ge=-1)
-    """Testing aid: from this many steps on every solve is given an infeasible thrust demand
-    (a body X force of ``fault_injection_force_n``), so the solver fails and the PID fallback
-    runs. -1 = off."""
+    """Testing aid: from this many control steps on [-], every solve is given an infeasible
+    thrust demand (a body X force of ``fault_injection_force_n``), so the solver fails and the
+    PID fallback runs. -1 = off."""
     fault_injection_force_n: float = Field(1e4, gt=0.0)
     """The infeasible body X force demanded by fault injection [N]."""
 

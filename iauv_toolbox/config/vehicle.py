@@ -18,6 +18,8 @@ class HullConfig(StrictModel):
     """A cylindrical hull along body x."""
 
     name: str
+    """Name of the hull: the simulator's MuJoCo geom and how layout and collision messages
+    call it; unique among the vehicle's parts (hulls, frame boxes, probes)."""
     center_m: Vec3
     """Hull centre in the body frame [m]."""
     radius_m: float = Field(gt=0)
@@ -30,6 +32,8 @@ class FrameBoxConfig(StrictModel):
     """A box of the vehicle's frame (what joins the hulls), for collision and looks."""
 
     name: str
+    """Name of the box: the simulator's MuJoCo geom and how layout and collision messages call
+    it; unique among the vehicle's parts (hulls, frame boxes, probes)."""
     center_m: Vec3
     """Box centre in the body frame [m]."""
     half_size_m: Vec3
@@ -42,6 +46,8 @@ class ThrusterConfig(StrictModel):
     """One thruster: where it is, which way it pushes, how strong and how fast it is."""
 
     name: str
+    """Name of the thruster: the simulator's MuJoCo actuator (at site ``thruster_<name>``),
+    its label in plots and in a profile's drawn weak thruster; unique among the thrusters."""
     position_m: Vec3
     """Thrust point in the body frame [m]."""
     direction: Vec3
@@ -80,6 +86,9 @@ class ProbeConfig(StrictModel):
     """A docking probe: a rod along body x ending in a tip."""
 
     name: str
+    """Name of the probe: the simulator's MuJoCo geom (its tip the site ``<name>_tip``) and how
+    layout and seating messages call it; unique among the vehicle's parts. Probe i pairs with
+    ``panel.funnels[i]``."""
     base_m: Vec3
     """Where the rod leaves the vehicle, body frame [m]."""
     tip_m: Vec3
@@ -184,6 +193,7 @@ class VehicleConfig(StrictModel):
     """Girona 500 I-AUV (REFERENCE.md §2)."""
 
     name: str = "girona500"
+    """Name of the vehicle: the simulator's MuJoCo model is ``iauv_<name>``."""
     mass_kg: float = Field(98.0, gt=0)
     """Rigid-body (dry) mass [kg]; gravity and buoyancy act on this mass only."""
     inertia_kg_m2: Vec3 = (8.0, 8.0, 8.0)

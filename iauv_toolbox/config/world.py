@@ -65,6 +65,9 @@ class FunnelConfig(StrictModel):
     """One funnel receptacle, on the same axis as its probe when docked."""
 
     name: str
+    """Name of the funnel: the prefix of the simulator's MuJoCo geoms that make it
+    (``<name>_wall_NN``, ``_rim_NN``, ``_bore_NN``, ``_stop``, ``_mount``) and how layout
+    messages call it; unique among the funnels. Funnel i receives ``vehicle.probes[i]``."""
     center_yz_m: tuple[float, float]
     """Funnel axis position in the panel frame (y, z) [m]."""
 

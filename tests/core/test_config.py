@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -151,6 +152,33 @@ def test_reference_has_a_row_with_type_and_default_for_every_key() -> None:
     cells = {k: [c.strip() for c in rows[k].split("|")[2:6]] for k in keys}
     assert all(c[0] and c[2] for c in cells.values())
     assert cells["vehicle.mass_kg"][:3] == ["float (> 0)", "kg", "`98.0`"]
+
+
+#: Types of the reference's numeric keys (bounds stripped): numbers and lists of numbers.
+NUMERIC_TYPE = re.compile(r"(float|int|list of (\d+ )?(floats|ints))( or null)?")
+
+
+def test_reference_gives_every_key_a_meaning_and_every_number_a_unit() -> None:
+    """Every row of the reference says what its key means, and every numeric key has a unit
+    (from the ``[unit]`` in its docstring or its name's suffix; ``-`` for a dimensionless
+    number or a count)."""
+    from iauv_toolbox.config.root import config_reference_markdown
+
+    rows = [
+        [c.strip() for c in line.split("|")[1:-1]]
+        for line in config_reference_markdown().splitlines()
+        if line.startswith("| `")
+    ]
+    assert len(rows) > 300
+    no_meaning = [r[0] for r in rows if not "|".join(r[4:]).strip()]
+    assert not no_meaning, f"keys without a meaning: {no_meaning}"
+    numeric = [r for r in rows if NUMERIC_TYPE.fullmatch(re.sub(r" \(.*\)$", "", r[1]))]
+    assert len(numeric) > 250
+    no_unit = [r[0] for r in numeric if not r[2]]
+    assert not no_unit, f"numeric keys without a unit: {no_unit}"
+    by_key = {r[0].strip("`"): r for r in rows}
+    assert by_key["control.mpc.fault_injection_after_steps"][2] == "-"
+    assert by_key["vehicle.thrusters[].name"][4].startswith("Name of the thruster")
 
 
 def test_reference_command_prints_the_reference(capsys: pytest.CaptureFixture[str]) -> None:
