@@ -1369,6 +1369,12 @@ mission:
     predock_speed_m_s: 0.02
     # How long the pre-docking tolerances must hold before the push [s].
     settle_s: 2.0
+    # Not settled at the pre-docking waypoint after this long: back to the recovery waypoint
+    # and home again, counted as a recovery [s]. Settling takes 6-30 s (median / 90th
+    # percentile of 100-trial campaigns); a vehicle that has not settled in 60 s is held off its
+    # tolerances by something a second homing can clear (a set-point it cannot reach, a
+    # thruster in its dead band against a steady load).
+    predock_timeout_s: 60.0
   dock_detection:
     # |measured centre-to-target distance - seated distance| must be below this [m].
     seat_distance_tol_m: 0.02
@@ -1443,6 +1449,21 @@ mission:
   approach_distance_m: 2.0
   # Pre-docking waypoint: probes almost touching the funnels [m] (§7: 0.7 m).
   predock_distance_m: 0.7
+  # Where the pre-docking set-point is placed. ``ekf``: in front of the mapped panel (the
+  # EKF landmark), as on the way there (the paper's). ``camera``: from each fresh detection,
+  # the vehicle's estimated pose less the camera-measured error from the pre-docking pose, so
+  # the vehicle settles where the camera (which also decides when to push) says it is right.
+  # Near the steel panel the compass heading is disturbed (``sim.plant
+  # .ahrs_heading_bias_near_panel_deg``): the AHRS heading the EKF takes as its attitude moves
+  # by up to the disturbance while the mapped panel's yaw follows it only slowly, so the EKF
+  # set-point is off the camera's by that difference (hard profile, 2 deg disturbance: 1-2 deg
+  # at 0.7 m, against the 1 deg settle tolerance; one trial in 100 never settled). The
+  # camera's own calibration error remains.
+  predock_reference: camera
+  # Time constant of the low-pass filter on the camera-placed pre-docking set-point [s]
+  # (0 = each detection's as is): it averages the detector's and the AHRS heading's white
+  # noise (0.5 deg per reading) out of the set-point.
+  predock_camera_filter_s: 1.0
   # Forward force of the final push, held while docked [N] (§6: 40 N).
   push_force_n: 40.0
   # Load-time layout check thresholds.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field, model_validator
 
 from .base import StrictModel
@@ -92,6 +94,12 @@ class TolerancesConfig(StrictModel):
     """Speed below which the vehicle counts as settled [m/s]."""
     settle_s: float = Field(2.0, ge=0)
     """How long the pre-docking tolerances must hold before the push [s]."""
+    predock_timeout_s: float = Field(60.0, gt=0)
+    """Not settled at the pre-docking waypoint after this long: back to the recovery waypoint
+    and home again, counted as a recovery [s]. Settling takes 6-30 s (median / 90th
+    percentile of 100-trial campaigns); a vehicle that has not settled in 60 s is held off its
+    tolerances by something a second homing can clear (a set-point it cannot reach, a
+    thruster in its dead band against a steady load)."""
 
 
 class DockDetectionConfig(StrictModel):
@@ -184,6 +192,21 @@ class MissionConfig(StrictModel):
     """Recovery / approach waypoint: centre-to-target distance in front of the panel [m] (§7: 2.0 m)."""
     predock_distance_m: float = Field(0.7, gt=0)
     """Pre-docking waypoint: probes almost touching the funnels [m] (§7: 0.7 m)."""
+    predock_reference: Literal["camera", "ekf"] = "camera"
+    """Where the pre-docking set-point is placed. ``ekf``: in front of the mapped panel (the
+    EKF landmark), as on the way there (the paper's). ``camera``: from each fresh detection,
+    the vehicle's estimated pose less the camera-measured error from the pre-docking pose, so
+    the vehicle settles where the camera (which also decides when to push) says it is right.
+    Near the steel panel the compass heading is disturbed (``sim.plant
+    .ahrs_heading_bias_near_panel_deg``): the AHRS heading the EKF takes as its attitude moves
+    by up to the disturbance while the mapped panel's yaw follows it only slowly, so the EKF
+    set-point is off the camera's by that difference (hard profile, 2 deg disturbance: 1-2 deg
+    at 0.7 m, against the 1 deg settle tolerance; one trial in 100 never settled). The
+    camera's own calibration error remains."""
+    predock_camera_filter_s: float = Field(1.0, ge=0)
+    """Time constant of the low-pass filter on the camera-placed pre-docking set-point [s]
+    (0 = each detection's as is): it averages the detector's and the AHRS heading's white
+    noise (0.5 deg per reading) out of the set-point."""
     push_force_n: float = Field(40.0, gt=0)
     """Forward force of the final push, held while docked [N] (§6: 40 N)."""
     layout: LayoutCheckConfig = LayoutCheckConfig()

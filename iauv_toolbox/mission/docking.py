@@ -133,6 +133,10 @@ class DockingMission:
         self._push_depth = 0.0
         self._push_yaw = 0.0
         self._compliant = False  # this push has engaged: depth and yaw follow the funnels
+        # the camera-placed pre-docking set-point [north, east, down, yaw] and the stamp of
+        # the detection that last moved it
+        self._cam_target: np.ndarray | None = None
+        self._cam_stamp_s: float | None = None
         self._window: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._seat_ref: np.ndarray | None = None
         self._seat_check = ""
@@ -199,6 +203,7 @@ class DockingMission:
     # ------------------------------------------------------------------ helpers
     def _enter(self, phase: Phase, t: float, reason: str) -> None:
         self._window.clear()
+        self._cam_target = self._cam_stamp_s = None
         self._seat_check = ""
         self.status.phase = phase
         self.status.changes.append(PhaseChange(t, phase, reason))
@@ -451,13 +456,63 @@ class DockingMission:
             return None
         return np.array([off[0] + m.predock_distance_m, off[1], off[2], dyaw])
 
+    def camera_predock_setpoint(
+        self, inp: MissionInputs, state: VehicleState
+    ) -> WaypointRequest | None:
+        """The pre-docking set-point placed from the camera (``mission.predock_reference``).
+
+        Each fresh detection gives the error ``e = [x, y, z, yaw]`` of the vehicle from the
+        pre-docking pose in the panel frame (:meth:`predock_error`). The panel's yaw it
+        implies in the vehicle's own heading frame is ``psi_p = psi - e_yaw`` and the set-point
+        is where that error is zero::
+
+            p_sp = p - R_z(psi_p) e_xyz,    psi_sp = psi_p
+
+        with ``p``, ``psi`` the estimated pose. The controller's error is then the camera's,
+        not the EKF's; set-points from successive detections are low-pass filtered with
+        ``mission.predock_camera_filter_s``. Between detections the last one is kept; None
+        before the first fresh one.
+        """
+        det = inp.detection
+        age = self.m.dock_detection.max_measurement_age_s
+        if (
+            det is not None
+            and self._recent(det, inp.stamp_s, age)
+            and det.stamp_s != self._cam_stamp_s
+        ):
+            e = self.predock_error(inp, state)
+            assert e is not None
+            psi_p = float(wrap_angle(state.pose.yaw_rad - e[3]))
+            new = np.empty(4)
+            new[:3] = state.pose.position - rot_z(psi_p) @ e[:3]
+            new[3] = psi_p
+            old, last = self._cam_target, self._cam_stamp_s
+            if old is None or last is None:
+                self._cam_target = new
+            else:
+                dt = max(0.0, det.stamp_s - last)
+                tc = self.m.predock_camera_filter_s
+                a = 1.0 if tc <= 0.0 else dt / (tc + dt)
+                step = new - old
+                step[3] = float(wrap_angle(step[3]))
+                self._cam_target = old + a * step
+            self._cam_stamp_s = det.stamp_s
+        c = self._cam_target
+        return None if c is None else self._wp(c[:3], float(c[3]))
+
     def _step_predock(self, inp: MissionInputs, state: VehicleState, t: float) -> Goal | None:
         assert inp.panel is not None
         p, yaw = pose_in_front_of(inp.panel.pose, self.m.predock_distance_m)
         wp = self._wp(p, yaw)
+        if self.m.predock_reference == "camera":
+            wp = self.camera_predock_setpoint(inp, state) or wp
         if not self._recent(inp.detection, t, self.m.detection_lost_s) and t - self._t_phase > 1.0:
             return self._recover(t, "detection lost at the pre-docking waypoint")
         tol = self.m.tolerances
+        if t - self._t_phase > tol.predock_timeout_s:
+            return self._recover(
+                t, f"not settled at the pre-docking waypoint within {tol.predock_timeout_s:.0f} s"
+            )
         # settled: over the last settle_s the mean error is inside the tolerances and the
         # vehicle is at rest (means, so sensor noise does not reset the clock every tick)
         stats = self._window_mean(self.predock_error(inp, state), state, t, tol.settle_s)
@@ -474,7 +529,7 @@ class DockingMission:
                 self._compliant = False
                 self.status.push_start_s = t
                 self._enter(Phase.PUSH, t, "settled at the pre-docking waypoint: push")
-                return ForceRequest(self.m.push_force_n, self._push_depth, self._push_yaw)
+                return self._push_request()
         return wp
 
     def attitude_tip_spread_m(self, roll_rad: float, pitch_rad: float) -> float:
@@ -592,6 +647,10 @@ class DockingMission:
             )
             return self._step_backoff(inp, state, t)
         self._follow_funnels(inp, state)
+        return self._push_request()
+
+    def _push_request(self) -> ForceRequest:
+        """The push, compliant once the probes are engaged (:meth:`_follow_funnels`)."""
         return ForceRequest(
             self.m.push_force_n, self._push_depth, self._push_yaw, compliant_yaw=self._compliant
         )

@@ -60,9 +60,11 @@ def run(
     *,
     stall_push_at_m: float | None = None,
     blind_after_homing_s: float | None = None,
+    mapped_pose: NedPose = PANEL,
 ) -> list[object]:
     """Drive the machine with a perfect vehicle; during the push the vehicle stops at the seated
-    distance (or at ``stall_push_at_m`` to emulate a jam)."""
+    distance (or at ``stall_push_at_m`` to emulate a jam). The EKF's mapped panel is
+    ``mapped_pose``; the camera sees the true one, ``PANEL``."""
     cfg = mission.cfg
     t = 0.0
     state = VehicleState(0.0, NedPose(5.0, 4.0, 2.0))
@@ -73,7 +75,7 @@ def run(
     for _ in range(steps):
         t += dt
         if panel_seen and mission.status.phase in (Phase.SEARCH, Phase.TRANSIT):
-            mapped = Landmark(PANEL)
+            mapped = Landmark(mapped_pose)
         if mission.status.phase is Phase.HOMING and homing_t is None:
             homing_t = t
         blind = (
@@ -276,3 +278,45 @@ def test_los_hands_over_to_the_holonomic_waypoint_at_the_configured_distance() -
     assert m.status.phase is Phase.ALIGN
     assert isinstance(goal, WaypointRequest)
     assert goal.yaw_rad == pytest.approx(wp_yaw)
+
+
+# the EKF's panel 2 deg and 3 cm (across) off the true one: the compass disturbed near the panel
+MAPPED_OFF = NedPose(14.6, 4.03, 3.0, 0.0, 0.0, math.radians(2.0))
+
+
+def test_the_predock_setpoint_is_placed_from_the_camera() -> None:
+    """The mapped panel is 2 deg / 3 cm off the one the camera sees. With the camera reference
+    (the default) the pre-docking set-point moves to where the camera's error is zero, so the
+    perfect vehicle settles there and pushes: its push holds the true panel's heading (0.01
+    deg) from the true pre-docking point (1 mm). With the EKF reference it settles in front of
+    the mapped panel, which the camera's 1 deg settle tolerance refuses: no push."""
+    m = mission_with(hold_s=1.0)
+    assert m.cfg.mission.predock_reference == "camera"
+    goals = run(m, 5000, 0.1, panel_seen=True, mapped_pose=MAPPED_OFF)
+    assert m.status.outcome is Outcome.DOCKED and m.status.recoveries == 0
+    push = next(g for g in goals if isinstance(g, ForceRequest))
+    assert math.degrees(push.hold_yaw_rad) == pytest.approx(0.0, abs=0.01)
+    k = goals.index(push)
+    last_wp = goals[k - 1]
+    assert isinstance(last_wp, WaypointRequest)
+    p, _ = pose_in_front_of(PANEL, m.cfg.mission.predock_distance_m)
+    assert np.allclose([last_wp.north_m, last_wp.east_m, last_wp.down_m], p, atol=1e-3)
+    ekf = mission_with(hold_s=1.0, predock_reference="ekf", max_recoveries=0)
+    goals = run(ekf, 1500, 0.1, panel_seen=True, mapped_pose=MAPPED_OFF)
+    assert not any(isinstance(g, ForceRequest) for g in goals)
+
+
+def test_a_vehicle_not_settled_at_the_predock_waypoint_recovers_then_aborts() -> None:
+    """Held off the camera's tolerances (the EKF reference of the test above), the vehicle goes
+    back to the recovery waypoint after ``tolerances.predock_timeout_s`` and homes again, each
+    time a recovery; with ``max_recoveries`` 1 the second timeout is ABORTED_RETRIES."""
+    m = mission_with(
+        predock_reference="ekf", max_recoveries=1, tolerances={"predock_timeout_s": 20.0}
+    )
+    run(m, 5000, 0.1, panel_seen=True, mapped_pose=MAPPED_OFF)
+    ch = m.status.changes
+    timeouts = [c for c in ch if "not settled at the pre-docking waypoint within 20 s" in c.reason]
+    assert [c.phase for c in timeouts] == [Phase.RECOVERY, Phase.DONE]
+    predock = [c.stamp_s for c in ch if c.phase is Phase.PREDOCK]
+    assert timeouts[0].stamp_s - predock[0] == pytest.approx(20.0, abs=0.15)
+    assert m.status.outcome is Outcome.ABORTED_RETRIES and m.status.recoveries == 2
