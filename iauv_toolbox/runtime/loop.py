@@ -95,6 +95,21 @@ class _Terminated(BaseException):
     """Raised inside :meth:`MissionRunner.run` by its SIGTERM handler (never escapes it)."""
 
 
+def _stop_cause(err: BaseException) -> BaseException:
+    """The stop ``err`` stands for: a signal's exception (SIGTERM, Ctrl-C) raised while
+    compiled code ran reaches the loop wrapped, as the ``__cause__`` / ``__context__`` of the
+    ``SystemError`` that code's dispatcher raises for "a result with an exception set" (numba:
+    seen with SIGTERM inside the detector's kernel); otherwise ``err`` itself."""
+    seen: set[int] = set()
+    e: BaseException | None = err
+    while e is not None and id(e) not in seen:
+        if isinstance(e, _Terminated | KeyboardInterrupt):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return err
+
+
 class LoopMonitor:
     """Tick bookkeeping of the runtime loop: compute times, deadline misses, skipped ticks.
 
@@ -284,7 +299,8 @@ class MissionRunner:
         if ok:
             signal.signal(signal.SIGTERM, prev if prev is not None else signal.SIG_DFL)
 
-    def _stop_record(self, err: BaseException) -> dict[str, Any]:
+    def _stop_record(self, raised: BaseException) -> dict[str, Any]:
+        err = _stop_cause(raised)
         if isinstance(err, _Terminated):
             kind, message = "sigterm", f"SIGTERM: {err}"
         elif isinstance(err, KeyboardInterrupt):
@@ -301,7 +317,7 @@ class MissionRunner:
             "where": where,
             "stage": self._stage,
             "t_s": self._t,
-            "traceback": "".join(traceback.format_exception(err)),
+            "traceback": "".join(traceback.format_exception(raised)),
         }
 
     def _trim_recorder(self) -> None:

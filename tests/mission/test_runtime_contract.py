@@ -244,6 +244,51 @@ def test_ctrl_c_inside_the_run_is_a_stop_of_kind_interrupt(cfg: Config, sim: Sim
     assert np.array_equal(sim.data.ctrl, np.zeros(sim.n_thrusters))
 
 
+def _wrapped(cause: BaseException) -> SystemError:
+    """What numba's dispatcher raises when a signal's exception is set while its compiled code
+    runs (seen: SIGTERM inside the detector's kernel)."""
+    err = SystemError(
+        "CPUDispatcher(<function _knn2_words>) returned a result with an exception set"
+    )
+    err.__cause__ = cause
+    return err
+
+
+def test_ctrl_c_wrapped_by_compiled_code_is_still_a_stop_of_kind_interrupt(
+    cfg: Config, sim: Simulator
+) -> None:
+    result, _, _ = run_failing(cfg, sim, 5, _wrapped(KeyboardInterrupt()))
+    assert result.stop is not None and result.stop["kind"] == "interrupt"
+    assert "SystemError" in result.stop["traceback"]  # the whole story is kept
+
+
+def test_sigterm_wrapped_by_compiled_code_is_still_a_stop_of_kind_sigterm(
+    cfg: Config, sim: Simulator
+) -> None:
+    """``iauv dock`` exits 143 on SIGTERM, not 1 (an exception), even when the signal lands
+    inside compiled code (the suite once saw exit 1 from exactly this)."""
+    calls: list[str] = []
+    vehicle = RecordingVehicle(sim, calls)
+    runner = build_runner(cfg, vehicle)
+
+    class Terminating(FailingController):
+        def step(self, state: VehicleState, request: Request) -> BodyWrench:
+            self.steps += 1
+            if self.steps == 10:
+                try:
+                    os.kill(os.getpid(), signal.SIGTERM)
+                    time.sleep(0.5)
+                except BaseException as sig:  # the runner's _Terminated
+                    raise _wrapped(sig) from sig
+            wrench: BodyWrench = self.inner.step(state, request)
+            return wrench
+
+    runner.controller = Terminating(runner.controller, 0, RuntimeError(), calls)
+    result = runner.run(sim.true_panel_pose(), max_s=6.0)
+    assert result.outcome is Outcome.STOPPED
+    assert result.stop is not None and result.stop["kind"] == "sigterm"
+
+
 def test_sigterm_inside_the_run_is_a_stop_and_the_handler_is_restored(
     cfg: Config, sim: Simulator
 ) -> None:
