@@ -376,6 +376,24 @@ class ControlConfig(StrictModel):
     """Rate at which the control loop calls the controller and commands the thrusters [Hz]."""
     max_dt_s: float = Field(0.2, gt=0)
     """A time step longer than this (or negative) resets integrators and derivative memory [s]."""
+    latency_compensation_s: float = Field(0.06, ge=0, le=0.5)
+    """The actuation delay both back ends compensate [s]: from a tick's measurements to its
+    command acting on the thrusters (the companion's compute time, which
+    ``benchmarks/companion_loop.py`` measures, plus the link). The controller is given the
+    state predicted that far ahead through the on-board model under the commands in flight
+    (``iauv_toolbox.control.latency``); 0 = none. Set it to what your companion measures.
+    The default, 60 ms, is a companion computer's: the stack's ~8 ms per tick here several
+    times over on a Raspberry Pi / Jetson class board, plus frame delivery and the link (the
+    ``realistic`` profile's ``sim.plant.compute_latency_s``). The simulator's nominal plant
+    computes in no time; predicting 60 ms there costs nothing measurable (the nominal
+    closed-loop tests hold), while with a 100 ms delay not compensated the cascade and the
+    MPC both limit-cycle at a waypoint on a hard-profile plant (tests/control
+    /test_latency.py), and 60 ms compensated is enough to stop it."""
+    latency_load_time_constant_s: float = Field(1.0, gt=0)
+    """Time constant of the latency predictor's estimate of the load its model does not know
+    (a current, a jet, model error) [s]: long enough to average the EKF's velocity steps at
+    each 5 Hz DVL reading, short against the loads' changes (the perturbation thruster's
+    20 s)."""
     pose: PoseLoopConfig = PoseLoopConfig()
     """Pose PID (eq. 16-17): pose error in the yaw frame -> desired body velocity."""
     velocity: VelocityLoopConfig = VelocityLoopConfig()

@@ -52,6 +52,7 @@ from ..types import BodyWrench, VehicleState
 from .allocation import Allocator
 from .contact_hold import ContactHold
 from .feedforward import AXES_6DOF, FeedForward
+from .latency import LatencyPredictor
 from .pid import Pid, PidParameters
 from .pitch_hold import PitchHold
 
@@ -230,9 +231,16 @@ class PidCascadeController:
 
     name = "pid"
 
-    def __init__(self, cfg: Config, allocator: Allocator | None = None) -> None:
+    def __init__(
+        self, cfg: Config, allocator: Allocator | None = None, *, compensate_latency: bool = True
+    ) -> None:
         c = cfg.control
         self.cfg = cfg
+        # control.latency_compensation_s: the state the command will act on (off for the
+        # MPC's fallback, which is given the MPC's predicted state)
+        self.latency = LatencyPredictor(cfg)
+        if not compensate_latency:
+            self.latency.delay_s = 0.0
         self.allocator = allocator or Allocator(cfg.vehicle, c.allocation)
         lo6, hi6 = self.allocator.max_wrench()
         frac = c.limits.wrench_fraction
@@ -269,6 +277,10 @@ class PidCascadeController:
         self._velocity_limit = self.velocity_limit.tolist()
         self._last: CascadeStep | None = None
         self._last_raw: tuple[Any, ...] | None = None
+        # the velocity PID's integral at the first compliant push step (held while compliant)
+        self._engaged_yaw_integral: list[float] | None = None
+        # the sway force that held the lateral load when force requests began [N]
+        self._push_sway_n: float | None = None
         self.rejected_inputs = 0
 
     def reset(self) -> None:
@@ -277,7 +289,10 @@ class PidCascadeController:
         self.velocity_pid.reset()
         self.contact_hold.reset()
         self.pitch_hold.reset()
+        self.latency.reset()
         self._last = self._last_raw = None
+        self._engaged_yaw_integral = None
+        self._push_sway_n = None
 
     # ------------------------------------------------------------------ helpers
     def _check(self, state: VehicleState, request: Request) -> None:
@@ -359,6 +374,8 @@ class PidCascadeController:
             Non-finite state or request, unknown request type (counted in ``rejected_inputs``).
         """
         self._check(state, request)
+        stamp = float(state.stamp_s)
+        state = self.latency.predict(state)
         p, t = state.pose, state.twist
         vel_active = _ALL
         open_loop: tuple[float, float, float, float] | None = None
@@ -366,6 +383,7 @@ class PidCascadeController:
 
         if not isinstance(request, ForceRequest):
             self.contact_hold.reset()
+            self._push_sway_n = None
         if isinstance(request, WaypointRequest):
             mode = "waypoint"
             pose_active = _ALL
@@ -393,7 +411,14 @@ class PidCascadeController:
             else:
                 pose_active = _DEPTH_YAW
             vel_active = pose_active
-            open_loop = (request.x_n, request.y_n + y_hold, 0.0, n_hold)
+            if self._push_sway_n is None:
+                # Sway goes open loop: keep the force that held the vehicle against its
+                # lateral load until now (the sway velocity integral), as the paper's push
+                # would drop it at once (hard seed 5043: the perturbation thruster's jet then
+                # moved the vehicle 3 cm sideways in the push's first half second, its probes
+                # onto the funnel rims, four jams)
+                self._push_sway_n = self.velocity_pid.integral_list()[1]
+            open_loop = (request.x_n, request.y_n + y_hold + self._push_sway_n, 0.0, n_hold)
 
         nu_d, e_pose = self._pose_loop(state, target, pose_active)
         if pose_active is not _ALL:
@@ -409,11 +434,20 @@ class PidCascadeController:
         nu = (t.u_m_s, t.v_m_s, t.w_m_s, t.r_rad_s)
         # eq. (18): tau' = PID(nu, nu') + Model(nu'), bounded by the max wrench
         vpid = self.velocity_pid
+        compliant = isinstance(request, ForceRequest) and request.compliant_yaw
+        if compliant and self._engaged_yaw_integral is None:
+            self._engaged_yaw_integral = vpid.integral_list()
+        elif not compliant:
+            self._engaged_yaw_integral = None
         tau4 = vpid.update(float(state.stamp_s), nu_d, nu, None, ff)
-        if isinstance(request, ForceRequest) and request.compliant_yaw:
-            # the yaw-rate integral is the heading change since engagement: kept, it would
-            # hold that heading against the funnels; without it yaw is only damped
-            vpid.reset_axes(_YAW)
+        if self._engaged_yaw_integral is not None:
+            # Compliant push: the yaw-rate integral is frozen at its value of engagement.
+            # Integrating on, it is the heading change since engagement and holds that
+            # heading against the funnels (hard seed 5036: a probe 15 mm short, DOCKED
+            # falsely); zeroed, it drops the steady moment it had learnt, e.g. a weak surge
+            # thruster's yaw moment under the push, which then turns the vehicle and levers
+            # a side probe out (hard seeds 5018, 5097: false DOCKED with the integral reset)
+            vpid.set_integral_axes(_YAW, self._engaged_yaw_integral)
         if vel_active is not _ALL:
             vpid.reset_axes(_INVERSE[vel_active])
             assert open_loop is not None
@@ -427,6 +461,7 @@ class PidCascadeController:
         wrench = (x_n, y_n, z_n, 0.0, self.pitch_hold.moment(state), n_nm)
         self._last = None
         self._last_raw = (mode, pose_active, vel_active, e_pose, nu_d, nu, ff, wrench)
+        self.latency.record(stamp, (x_n, y_n, z_n, n_nm))
         return BodyWrench(*wrench)
 
 

@@ -476,6 +476,19 @@ class Pid:
         self._state = None
         self._pristine = False
 
+    def integral_list(self) -> list[float]:
+        """``state.integral`` as a list of Python floats (without building ``state``)."""
+        return list(self._integral)
+
+    def set_integral_axes(self, mask: Sequence[bool], values: Sequence[float]) -> None:
+        """Set the integral of the axes where the length-``n`` ``mask`` is true to ``values``
+        (one per axis; the others' are kept): an integral held at a value, e.g. frozen."""
+        self._integral = [
+            float(v) if m else x for m, v, x in zip(mask, values, self._integral, strict=True)
+        ]
+        self._state = None
+        self._pristine = False
+
     def set_parameters(self, **changes: ArrayLike | float) -> None:
         """Change gains or limits in place (same names as :meth:`PidParameters.create`); the
         state is kept, the integral is re-clamped to the new limit."""

@@ -52,8 +52,10 @@ class ForceRequest:
     taken by the sway thruster rather than by the funnels.
 
     ``compliant_yaw`` (the push once the probes are engaged): the heading is not held, only
-    its rate damped, so the funnels rather than the heading loop set the final heading; no
-    integral (or disturbance-estimate) action on yaw.
+    its rate damped, so the funnels rather than the heading loop set the final heading; the
+    yaw integral (or disturbance estimate) is held at its value of engagement, so a steady
+    moment it had learnt (a weak surge thruster under the push) stays compensated but it
+    does not grow against the funnels.
     """
 
     x_n: float

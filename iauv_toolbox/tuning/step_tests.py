@@ -6,7 +6,9 @@ hold of the start pose, then a doublet per amplitude ``a``::
     u(t) = +a for on_s, 0 for off_s, -a for on_s, 0 for off_s      (then the next amplitude)
 
 on the tested axis, the controller's wrench replacing only that axis (the pose and velocity
-loops keep holding the others, from the EKF estimate). What the vehicle senses (DVL, AHRS)
+loops keep holding the others, from the EKF estimate). The holding controller runs without
+``control.latency_compensation_s``: its prediction would integrate its own wrench on the
+tested axis, which the test replaces (with it, the nominal yaw inertia came out 14 % low). What the vehicle senses (DVL, AHRS)
 and what the thrusters were commanded are kept and turned into :class:`StepTestData` by the
 same functions as a recording (:mod:`iauv_toolbox.tuning.data`).
 """
@@ -95,7 +97,8 @@ def run_axis_step_test(
         raise ValueError(f"axis must be one of {AXES}, is {axis!r}")
     vehicle = vehicle_factory()
     try:
-        stack = OnboardStack(cfg, vehicle)
+        control = cfg.control.model_copy(update={"latency_compensation_s": 0.0})
+        stack = OnboardStack(cfg.model_copy(update={"control": control}), vehicle)
         t_start = stack.t_s
         state: VehicleState | None = None
         while state is None:

@@ -90,24 +90,59 @@ def test_force_request_passes_x_open_loop_and_holds_depth() -> None:
     assert w.x_n == 40.0 and w.z_n > 0.0
 
 
-def test_a_compliant_push_only_damps_yaw() -> None:
+def test_a_compliant_push_holds_the_yaw_integral_of_engagement() -> None:
     """A push holding yaw where the vehicle is (setpoint = the current heading every step)
-    while the funnels turn it at 0.02 rad/s: held (``compliant_yaw`` False) the yaw-rate
-    integral builds up the heading change and the moment grows against the turn; compliant it
-    stays zero and the moment is the rate damping alone, the same at every step (1e-9)."""
-    moments = {}
+    while the funnels turn it at 0.02 rad/s. For 20 steps before engagement the yaw-rate
+    integral learns a moment; then, held (``compliant_yaw`` False), it goes on building up
+    the heading change and the moment grows against the turn; compliant, the integral stays
+    at its value of engagement exactly (neither zeroed nor growing) and the moment is that
+    integral plus the rate damping, the same at every step (1e-9). A push request without
+    the flag afterwards integrates again."""
+    moments, engaged = {}, {}
+    no_latency = load_config(overrides={"control": {"latency_compensation_s": 0.0}})
     for compliant in (False, True):
-        c = PidCascadeController(load_config())
+        c = PidCascadeController(no_latency)
         n = []
         for k in range(60):
             yaw = 0.02 * 0.05 * k
-            req = ForceRequest(40.0, 2.0, yaw, compliant_yaw=compliant)
+            req = ForceRequest(40.0, 2.0, yaw, compliant_yaw=compliant and k >= 20)
+            if k == 20:
+                engaged[compliant] = c.velocity_pid.state.integral[3]
             n.append(c.step(_state(0.05 * k, yaw=yaw, r_rad_s=0.02), req).n_nm)
         moments[compliant] = n
         integral = c.velocity_pid.state.integral[3]
-        assert (integral == 0.0) if compliant else (integral < 0.0)
-    assert moments[False][-1] < moments[False][1] < 0.0  # the integral holds the heading
-    assert moments[True][-1] == pytest.approx(moments[True][1], abs=1e-9) and moments[True][1] < 0
+        assert engaged[compliant] < 0.0  # learnt before engagement
+        if compliant:
+            assert integral == engaged[compliant]
+        else:
+            assert integral < engaged[compliant]
+    assert moments[False][-1] < moments[False][21] < 0.0  # the integral holds the heading
+    assert moments[True][-1] == pytest.approx(moments[True][21], abs=1e-9)
+    assert moments[True][21] < 0.0
+    c.step(_state(3.0, yaw=0.06, r_rad_s=0.02), ForceRequest(40.0, 2.0, 0.06))
+    assert c.velocity_pid.state.integral[3] < engaged[True]  # released: integrates again
+
+
+def test_the_push_keeps_the_sway_force_that_held_the_lateral_load() -> None:
+    """A waypoint held 5 cm to port of the vehicle for 2 s (a lateral load the sway loop's
+    integral has been answering) and then a push: its open-loop sway force is that integral,
+    exactly, for the whole push (the paper's push drops it to y_n = 0 at once); a waypoint
+    request afterwards ends it and a new push learns it again."""
+    c = PidCascadeController(load_config(overrides={"control": {"latency_compensation_s": 0.0}}))
+    hold = WaypointRequest(5.0, 3.95, 2.0, 0.0)
+    for k in range(40):
+        c.step(_state(0.05 * k), hold)
+    learnt = c.velocity_pid.state.integral[1]
+    assert learnt < -1.0  # pulled to port
+    push = ForceRequest(40.0, 2.0, 0.0)
+    ys = [c.step(_state(2.0 + 0.05 * k), push).y_n for k in range(20)]
+    assert ys == [learnt] * 20
+    c.step(_state(3.0), WaypointRequest(5.0, 4.0, 2.0, 0.0))
+    again = c.velocity_pid.state.integral[1]
+    assert again != learnt
+    assert c.step(_state(3.05), push).y_n == again
+    fresh = PidCascadeController(load_config())
+    assert fresh.step(_state(), push).y_n == 0.0  # nothing learnt: the paper's push
 
 
 def test_velocity_request_with_yaw_hold_turns_toward_the_held_heading() -> None:

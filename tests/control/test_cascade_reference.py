@@ -10,8 +10,10 @@ matrices and the module's pure numpy functions (:func:`pid_update`, ``polynomial
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -62,6 +64,8 @@ class ReferenceCascade:
         self.yaw = PidState.zero(1)
         self.pitch = PidState.zero(1)
         self.hold_active = False
+        self.push_sway: float | None = None  # sway integral when force requests began
+        self.engaged: np.ndarray | None = None  # velocity integral at the first compliant step
 
     def _reset_hold(self) -> None:
         self.sway, self.yaw, self.hold_active = PidState.zero(1), PidState.zero(1), False
@@ -99,6 +103,7 @@ class ReferenceCascade:
         open_loop = np.zeros(4)
         if not isinstance(req, ForceRequest):
             self._reset_hold()
+            self.push_sway = None
         if isinstance(req, WaypointRequest):
             pose_m = all4
             target = np.array([req.north_m, req.east_m, req.down_m, req.yaw_rad])
@@ -121,7 +126,9 @@ class ReferenceCascade:
             contact = req.hold_position_ne_m is not None
             pose_m = np.array([False, False, True, not contact])
             vel_m = pose_m
-            open_loop = np.array([req.x_n, req.y_n + y_hold, 0.0, n_hold])
+            if self.push_sway is None:
+                self.push_sway = float(self.vel.integral[1])
+            open_loop = np.array([req.x_n, req.y_n + y_hold + self.push_sway, 0.0, n_hold])
 
         # eq. (17): setpoint and feedback in the yaw frame, the measured rate likewise
         R = rpy_to_matrix(p.roll_rad, p.pitch_rad, p.yaw_rad)
@@ -144,9 +151,18 @@ class ReferenceCascade:
             ff = ff + net_buoyancy_compensation(c.feedforward.net_buoyancy_n, R)
         ff = np.where(vel_m, ff, 0.0)
         nu = np.array([t.u_m_s, t.v_m_s, t.w_m_s, t.r_rad_s])
+        compliant = isinstance(req, ForceRequest) and req.compliant_yaw
+        if not compliant:
+            self.engaged = None
+        elif self.engaged is None:
+            self.engaged = self.vel.integral.copy()
         tau, self.vel, _ = pid_update(
             c.velocity_pid.params, self.vel, st.stamp_s, nu_d, nu, None, ff
         )
+        if self.engaged is not None:  # compliant: the yaw integral held at engagement
+            held = self.vel.integral.copy()
+            held[3] = self.engaged[3]
+            self.vel = replace(self.vel, integral=held)
         self.vel = _partial_reset(self.vel, ~vel_m)
         tau = np.where(vel_m, tau, np.clip(open_loop, c.wrench_min, c.wrench_max))
         # pitch levelling: M = PID(theta_sp - theta), derivative on q cos(phi) - r sin(phi)
@@ -181,6 +197,7 @@ REQUESTS: list[Request] = [
     VelocityRequest(u_m_s=0.9, v_m_s=0.5, r_rad_s=-0.5, hold_depth_m=2.0),
     VelocityRequest(u_m_s=-0.1, hold_yaw_rad=-3.0),
     ForceRequest(x_n=40.0, hold_depth_m=2.5, hold_yaw_rad=0.0),
+    ForceRequest(40.0, 2.5, 0.05, compliant_yaw=True),
     ForceRequest(40.0, 2.5, 0.1, y_n=-5.0, hold_position_ne_m=(8.0, 4.4)),
     WaypointRequest(8.0, 4.5, 2.5, -3.0),
 ]
@@ -233,7 +250,10 @@ _PITCH_HOLD = {
 def test_cascade_equals_the_numpy_reference_over_900_steps_to_1e_12(
     overrides: dict[str, object] | None,
 ) -> None:
-    ctrl = PidCascadeController(load_config(overrides=overrides))
+    # the state as given (the latency prediction in front of the loops is test_latency.py's)
+    over: dict[str, Any] = copy.deepcopy(overrides or {})
+    over.setdefault("control", {})["latency_compensation_s"] = 0.0
+    ctrl = PidCascadeController(load_config(overrides=over))
     ref = ReferenceCascade(ctrl)
     for k, (st, req) in enumerate(_sequence(900)):
         w = ctrl.step(st, req)

@@ -98,6 +98,21 @@ def test_a_compliant_push_plans_the_fallbacks_damped_yaw_moment() -> None:
     assert not np.allclose(tau_held[5], pid_n, atol=1e-3)
 
 
+def test_a_push_plans_the_fallbacks_sway_force() -> None:
+    """After 2 s holding a waypoint 5 cm to port, a push: every planned stage's sway force is
+    the PID fallback's (allocated), which keeps the lateral load it had learnt, 1e-6 N; not
+    the request's y_n of 0."""
+    ctrl, alloc = _controller()
+    for k in range(40):
+        ctrl.step(_state(0.05 * k), WaypointRequest(8.0, 3.95, 2.5, 0.0))
+    ctrl.step(_state(2.0), ForceRequest(40.0, 2.5, 0.0))
+    assert not ctrl.last.used_fallback, ctrl.last.reason
+    pid_y = (ctrl.params.tam @ alloc.solve(ctrl.fallback.last.wrench).forces_n)[1]
+    assert pid_y < -1.0
+    tau = ctrl.params.tam @ ctrl.last.solution.forces_n.T
+    assert np.allclose(tau[1], pid_y, atol=1e-6)
+
+
 def test_iteration_cap_zero_falls_back_to_pid_every_step_and_counts() -> None:
     """max_iterations = 0: every solve fails, the wrench is the PID cascade's (exactly), and
     steps / fallback_count / fallback_fraction say so."""

@@ -199,13 +199,20 @@ def test_once_engaged_the_push_holds_depth_and_yaw_where_the_funnels_put_the_veh
     assert req.compliant_yaw is True
 
 
-@pytest.mark.parametrize("seed", [5036])
-def test_hard_seed_5036_is_declared_docked_only_with_every_probe_seated(seed: int) -> None:
-    """Hard profile, perturbed: with the heading held through the engaged push (the yaw-rate
-    integral keeping the heading of engagement) the port probe rested 15 mm short against
-    its bore wall and DOCKED was declared falsely (the camera's 0.8 deg extrinsic yaw error
-    hides that 0.9 deg); with yaw only damped the funnels turn the vehicle and every probe
-    seats. Rendered camera and ORB in the loop, hold 5 s."""
+@pytest.mark.parametrize("seed", [5036, 5018, 5043])
+def test_hard_seeds_are_declared_docked_only_with_every_probe_seated(seed: int) -> None:
+    """Hard profile, perturbed, rendered camera and ORB in the loop, hold 5 s. Each seed was
+    a failure of the 100-trial campaign:
+
+    - 5036: with the heading held through the engaged push (the yaw-rate integral holding
+      the heading of engagement) the port probe rested 15 mm short against its bore wall and
+      DOCKED was declared falsely (the camera's 0.8 deg extrinsic yaw error hides 0.9 deg);
+    - 5018: with that integral zeroed instead, the moment it held against a 76 % starboard
+      surge thruster under the push was gone, the vehicle turned and a side probe stayed 1 cm
+      short: DOCKED falsely. Held at its value of engagement, it seats;
+    - 5043: the push dropped the sway force that held the perturbation thruster's jet, which
+      moved the vehicle 3 cm sideways onto the funnel rims: four jams, ABORTED_RETRIES.
+    """
     from sim.trial import TrialOptions, run_trial
 
     cfg = load_config(None, overrides={"mission": {"hold_s": 5.0}})

@@ -25,6 +25,7 @@ from ...types import BodyWrench, VehicleState
 from ..allocation import WRENCH_AXES, Allocator
 from ..contact_hold import ContactHold
 from ..feedforward import AXES_6DOF
+from ..latency import LatencyPredictor
 from .buffers import FunctionBuffers
 from .model import CONTROLLED_ROWS, N_DIST, discrete_dynamics_dt, model_params
 from .observer import disturbance_update, lagged_mean_force
@@ -104,7 +105,11 @@ class MpcController:
         self.zero_row_names = [WRENCH_AXES[r] for r in extra]
         self._zero_row_is_m = np.array([a == "m" for a in self.zero_row_names], dtype=bool)
         self.problem = MpcProblem(self.params, self.mcfg, self.velocity_limit, self.zero_rows)
-        self.fallback = PidCascadeController(cfg, allocator=self.allocator)
+        self.fallback = PidCascadeController(
+            cfg, allocator=self.allocator, compensate_latency=False
+        )
+        # control.latency_compensation_s: plan (and observe) from the state the command acts on
+        self.latency = LatencyPredictor(cfg)
         dob = self.mcfg.disturbance_observer
         self._dob_tc = np.asarray(dob.time_constant_s, dtype=np.float64)
         self._dob_limit = np.asarray(dob.limit, dtype=np.float64)
@@ -138,6 +143,7 @@ class MpcController:
         self._f_lagged = np.zeros(n)
         self.last: MpcStepInfo | None = None
         self.fallback.reset()
+        self.latency.reset()
 
     @property
     def fallback_fraction(self) -> float:
@@ -198,25 +204,30 @@ class MpcController:
             Non-finite state or request, unknown request type (counted in ``rejected_inputs``;
             the controller state is untouched).
         """
-        x = self._check(state, request)
+        self._check(state, request)
         stamp = float(state.stamp_s)
+        state = self.latency.predict(state)
+        x = state_vector(state)
         self._observe(x, stamp)
         pid_wrench = self.fallback.step(state, request)  # kept warm every step
         contact = None
-        compliant_n = None
+        compliant_n = force_y = None
         docked = ContactHold.applies(request)
-        if docked or (isinstance(request, ForceRequest) and request.compliant_yaw):
+        if isinstance(request, ForceRequest):
             # the fallback's wrench as the thrusters can produce it (allocated: saturation
             # scales it, never infeasible). Docked: X, Y, N of its push + contact hold.
-            # Engaged push: N of its damped-only yaw, so the funnels set the heading (the
-            # plan's own yaw hold and its yaw disturbance estimate would hold it)
+            # Engaged push: N of its compliant yaw (rate damped, integral held at
+            # engagement), so the funnels set the heading (the plan's own yaw hold and its
+            # yaw disturbance estimate would hold it)
+            # Push: Y of its open-loop sway, which keeps the lateral load learnt before it.
             tau = self.params.tam @ self.allocator.solve(pid_wrench.as_array()).forces_n
             if docked:
                 contact = (float(tau[0]), float(tau[1]), float(tau[5]))
             else:
-                compliant_n = float(tau[5])
+                force_y = float(tau[1])
+                compliant_n = float(tau[5]) if request.compliant_yaw else None
         target = request_target(
-            request, state, self.mcfg, self.velocity_limit, contact, compliant_n
+            request, state, self.mcfg, self.velocity_limit, contact, compliant_n, force_y
         )
 
         fault = 0 <= self.mcfg.fault_injection_after_steps <= self.steps
@@ -291,6 +302,7 @@ class MpcController:
             self._plan_unconverged = False
         self._f_cmd = forces.copy()
         self._last_x, self._last_stamp = x, stamp
+        self.latency.record(stamp, wrench[[0, 1, 2, 5]].tolist())
         self.last = MpcStepInfo(
             stamp_s=stamp,
             mode=target.mode,

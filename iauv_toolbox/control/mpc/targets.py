@@ -57,6 +57,7 @@ def request_target(
     velocity_limit: FloatArray,
     contact_xyn: tuple[float, float, float] | None = None,
     compliant_n: float | None = None,
+    force_y: float | None = None,
 ) -> MpcTarget:
     """Translate a request into references and weights for the optimiser.
 
@@ -66,7 +67,9 @@ def request_target(
     held; with ``contact_xyn`` (docked: the push, the contact hold's sway force [N] and yaw
     moment [N m], as the thrusters can produce them together) X, Y and N are fixed to those
     and only depth is held. ``compliant_n`` (a push with ``compliant_yaw``): the yaw moment
-    is fixed to it [N m] (the PID fallback's damped-only yaw), yaw is not held.
+    is fixed to it [N m] (the PID fallback's yaw: rate damped, integral held at engagement),
+    yaw is not held. ``force_y`` (a push): the sway force [N] in place of ``y_n`` (the PID
+    fallback's, which keeps the lateral load learnt before the push).
     """
     p = state.pose
     qp = np.asarray(cfg.pose_weight, dtype=np.float64)
@@ -105,6 +108,6 @@ def request_target(
             fixed = np.array(contact_xyn, dtype=np.float64)
             return MpcTarget("contact", ref, zero.copy(), wp, wv, fixed)
         n = np.nan if compliant_n is None else compliant_n
-        fixed = np.array([request.x_n, request.y_n, n])
+        fixed = np.array([request.x_n, request.y_n if force_y is None else force_y, n])
         return MpcTarget("force", ref, zero.copy(), wp, wv, fixed)
     raise TypeError(f"controller: unknown request type {type(request).__name__}")
