@@ -144,9 +144,9 @@ class LatencyPredictor:
             a = b
         return out
 
-    def _advance(self, t: float, yaw_rad: float, nu: list[float]) -> None:
-        """Bring the acting wrench (through the lag) and the load estimate to ``t``, dropping
-        the commands that no longer act."""
+    def _advance(self, t: float, yaw_rad: float, nu: list[float], estimate: bool) -> None:
+        """Bring the acting wrench (through the lag) and, if ``estimate``, the load estimate to
+        ``t``, dropping the commands that no longer act."""
         t0, nu0 = self._tau_stamp, self._nu
         if t0 is not None and nu0 is not None and t > t0:
             dt = t - t0
@@ -154,18 +154,25 @@ class LatencyPredictor:
                 nu0, self._tau, self._segments(t0, t), self._inertia, self._d_lin,
                 self._d_quad, self._tc, yaw_rad, self.load,
             )  # fmt: skip
-            g = 1.0 - math.exp(-dt / self._load_tc)
-            self.load = [
-                w + g * m * (a - b) / dt
-                for w, m, a, b in zip(self.load, self._inertia, nu, nu_pred, strict=True)
-            ]
+            if estimate:
+                g = 1.0 - math.exp(-dt / self._load_tc)
+                self.load = [
+                    w + g * m * (a - b) / dt
+                    for w, m, a, b in zip(self.load, self._inertia, nu, nu_pred, strict=True)
+                ]
         self._tau_stamp, self._nu = t, nu
         # keep the command acting at t and every later one
         while len(self._cmds) > 1 and self._cmds[1][0] + self.delay_s <= t + 1e-9:
             self._cmds.popleft()
 
-    def predict(self, state: VehicleState) -> VehicleState:
-        """``state`` advanced by ``L`` under the commands in flight (the state itself if off)."""
+    def predict(self, state: VehicleState, load: Sequence[float] | None = None) -> VehicleState:
+        """``state`` advanced by ``L`` under the commands in flight (the state itself if off).
+
+        ``load``: the unmodelled load (X, Y, Z [N], N [N m]) from the caller's own estimate
+        (the MPC's disturbance observer), used in place of this predictor's; two estimates of
+        one load, each feeding the other's measurements, fought in the MPC's push (hard
+        profile: jams, then a hull collision, on 3 of 28 trials).
+        """
         if not self.enabled:
             return state
         p, tw = state.pose, state.twist
@@ -173,7 +180,9 @@ class LatencyPredictor:
         if self._tau_stamp is not None and not 0.0 <= t - self._tau_stamp <= 1.0:
             self.reset()  # time went back or a gap: nothing known in flight
         nu = [tw.u_m_s, tw.v_m_s, tw.w_m_s, tw.r_rad_s]
-        self._advance(t, p.yaw_rad, nu)
+        if load is not None:
+            self.load = [float(x) for x in load]
+        self._advance(t, p.yaw_rad, nu, estimate=load is None)
         disp, nu_end, _ = predict_axes(
             nu, self._tau, self._segments(t, t + self.delay_s), self._inertia,
             self._d_lin, self._d_quad, self._tc, p.yaw_rad, self.load,

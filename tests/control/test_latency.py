@@ -100,6 +100,21 @@ def _still(t: float) -> VehicleState:
     return VehicleState(t, NedPose(5.0, 4.0, 2.0, 0.0, 0.0, 0.0), BodyTwist())
 
 
+def test_a_load_given_by_the_caller_replaces_the_estimate() -> None:
+    """The MPC gives its disturbance estimate as the load: the same held-still scenario with
+    the load given as -20 N predicts no motion (0.1 mm) once the commanded 20 N acts (after
+    0.75 s: the 0.2 s thruster lag has built 98 % of it), and the predictor's own estimate is
+    never updated (it stays the given value at every tick)."""
+    p = _predictor(0.1)
+    for k in range(21):
+        s = _still(0.05 * k)
+        pred = p.predict(s, load=(0.0, -20.0, 0.0, 0.0))
+        p.record(s.stamp_s, (0.0, 20.0, 0.0, 0.0))
+        assert p.load == [0.0, -20.0, 0.0, 0.0]
+        if k >= 15:
+            assert abs(pred.pose.east_m - s.pose.east_m) < 1e-4
+
+
 def test_a_command_acts_only_from_its_stamp_plus_the_delay() -> None:
     """L = 0.1 s, 20 Hz. A vehicle at rest with a 100 N surge command given at t = 0: at
     t = 0 (in flight for the whole prediction, it acts from 0.1 s) and at 0.05 s (acts for

@@ -21,8 +21,13 @@ from iauv_toolbox.interfaces.controller import (
 from iauv_toolbox.types import BodyTwist, NedPose, VehicleState
 
 
-def _controller(mpc: dict | None = None) -> tuple[MpcController, Allocator]:
-    cfg = load_config(overrides={"control": {"backend": "mpc", "mpc": mpc or {}}})
+def _controller(
+    mpc: dict | None = None, latency_s: float | None = None
+) -> tuple[MpcController, Allocator]:
+    control: dict = {"backend": "mpc", "mpc": mpc or {}}
+    if latency_s is not None:
+        control["latency_compensation_s"] = latency_s
+    cfg = load_config(overrides={"control": control})
     alloc = Allocator(cfg.vehicle, cfg.control.allocation)
     return MpcController(cfg, allocator=alloc), alloc
 
@@ -115,8 +120,10 @@ def test_a_push_plans_the_fallbacks_sway_force() -> None:
 
 def test_iteration_cap_zero_falls_back_to_pid_every_step_and_counts() -> None:
     """max_iterations = 0: every solve fails, the wrench is the PID cascade's (exactly), and
-    steps / fallback_count / fallback_fraction say so."""
-    ctrl, _ = _controller({"max_iterations": 0})
+    steps / fallback_count / fallback_fraction say so. Without latency compensation: with it,
+    the fallback is given the MPC's predicted state (the MPC's disturbance estimate as its
+    load), a lone cascade its own prediction."""
+    ctrl, _ = _controller({"max_iterations": 0}, latency_s=0.0)
     pid = PidCascadeController(ctrl.cfg, allocator=ctrl.allocator)
     req = WaypointRequest(9.0, 4.0, 2.5, 0.0)
     for k in range(4):

@@ -206,7 +206,7 @@ class MpcController:
         """
         self._check(state, request)
         stamp = float(state.stamp_s)
-        state = self.latency.predict(state)
+        state = self.latency.predict(state, load=self.disturbance.tolist())
         x = state_vector(state)
         self._observe(x, stamp)
         pid_wrench = self.fallback.step(state, request)  # kept warm every step
