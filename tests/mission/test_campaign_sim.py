@@ -88,6 +88,10 @@ def _group_alive(pgid: int) -> list[int]:
     return alive
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_stops_a_local_campaign_at_once_with_one_line(tmp_path: Path) -> None:
     """Ctrl-C on a terminal signals the whole process group: once a trial has finished, SIGINT
     to the group of ``iauv campaign`` (spawned workers) ends it within seconds, the running
@@ -97,7 +101,10 @@ def test_ctrl_c_stops_a_local_campaign_at_once_with_one_line(tmp_path: Path) -> 
     out = tmp_path / "c"
     env = dict(os.environ, MUJOCO_GL="egl", PYTHONUNBUFFERED="1")
     cmd = [sys.executable, "-m", "iauv_toolbox.cli", "campaign", "--trials", "2"]
-    cmd += ["--workers", "2", "--hold-s", "1", "--seed", "100", "--out", str(out)]
+    # seeds 106 and 107 end 15 s of simulated time apart (34.5 s, 49.4 s): the second is still
+    # running when the first row lands (100 and 101 ended within the same 0.2 s poll, and the
+    # campaign could finish before the signal)
+    cmd += ["--workers", "2", "--hold-s", "1", "--seed", "106", "--out", str(out)]
     proc = subprocess.Popen(
         cmd,
         stdout=subprocess.PIPE,
@@ -105,6 +112,10 @@ def test_ctrl_c_stops_a_local_campaign_at_once_with_one_line(tmp_path: Path) -> 
         text=True,
         env=env,
         start_new_session=True,  # its own process group, as a shell's job is
+        # SIGINT at its default, as in a terminal's foreground job: a suite started in the
+        # background (cmd &) hands its children SIGINT ignored, Python then installs no
+        # KeyboardInterrupt handler, and the campaign ran to its end (exit 0)
+        preexec_fn=_default_sigint,
     )
     jsonl = out / "trials.jsonl"
     try:
@@ -139,7 +150,7 @@ def test_ctrl_c_stops_a_local_campaign_at_once_with_one_line(tmp_path: Path) -> 
     stop = [ln for ln in lines if ln.startswith("iauv campaign:")]
     assert stop == ["iauv campaign: interrupted"] and lines[-1] == stop[0], stderr
     rows = jsonl.read_text().splitlines()
-    assert rows == rows_before and json.loads(rows[0])["seed"] in (100, 101)
+    assert rows == rows_before and json.loads(rows[0])["seed"] in (106, 107)
     assert not (out / "campaign.json").exists()
 
 
