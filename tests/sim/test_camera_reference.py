@@ -6,10 +6,13 @@ with the default water model and pixel noise (fixed seed) and with a plant camer
 intrinsics differ from the calibration (the ``cv2.remap`` path). Frames are compared by their
 SHA-256; the range image (depth buffer) of the default camera too.
 
-Software OpenGL output depends on the Mesa / LLVM build: the references hold for the
-renderer they were recorded with (stored beside them) and the test is skipped, saying so, on
-another one. Regenerate with ``python tests/sim/test_camera_reference.py`` only when an image
-change is intended.
+Software OpenGL output depends on the Mesa / LLVM build and the MuJoCo version: the file holds
+one set of references per renderer (its description, MuJoCo version included, is the key), and
+the test is skipped, saying so, on a renderer without one. The first set (MuJoCo 4.0.1) was
+recorded before the render-speed work; MuJoCo 4.1.0's, which a fresh install now gets, was
+added after it and came out identical, frame for frame. Record the
+current renderer's with ``python tests/sim/test_camera_reference.py`` (the other renderers'
+sets are kept) only when an image change is intended or for a new renderer.
 """
 
 from __future__ import annotations
@@ -94,17 +97,22 @@ def _gl_renderer(sim: Simulator) -> str:
     return f"{name.decode()} / mujoco {mujoco.__version__}"
 
 
-def _reference() -> dict[str, Any]:
+def _references() -> dict[str, dict[str, Any]]:
+    """Renderer description -> its references (``{case: {"image": ..., "range": ...}}``)."""
     data: dict[str, Any] = json.loads(REFERENCE.read_text())
-    return data
+    if "renderer" in data:  # the single-renderer layout of the first recording
+        return {data["renderer"]: {k: v for k, v in data.items() if k != "renderer"}}
+    refs: dict[str, dict[str, Any]] = data["by_renderer"]
+    return refs
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_frames_are_byte_identical_to_the_recorded_references(case: str) -> None:
-    ref = _reference()
+    refs = _references()
     images, ranges, renderer = render_frames(case)
-    if renderer != ref["renderer"]:
-        pytest.skip(f"references recorded with {ref['renderer']!r}, this is {renderer!r}")
+    if renderer not in refs:
+        pytest.skip(f"references recorded with {sorted(refs)!r}, this is {renderer!r}")
+    ref = refs[renderer]
     for name in POSES:
         assert _sha(images[name]) == ref[case]["image"][name], f"{case} {name}: image changed"
         if case == "default":
@@ -112,10 +120,11 @@ def test_frames_are_byte_identical_to_the_recorded_references(case: str) -> None
 
 
 def _write_reference() -> None:
+    refs = _references() if REFERENCE.exists() else {}
     out: dict[str, Any] = {}
+    renderer = ""
     for case in CASES:
         images, ranges, renderer = render_frames(case)
-        out["renderer"] = renderer
         out[case] = {
             "image": {k: _sha(v) for k, v in images.items()},
             "range": {k: _sha(v) for k, v in ranges.items()},
@@ -125,7 +134,8 @@ def _write_reference() -> None:
             Path(dump).mkdir(parents=True, exist_ok=True)
             for k, v in images.items():
                 np.save(Path(dump) / f"{case}_{k}.npy", v)
-    REFERENCE.write_text(json.dumps(out, indent=1) + "\n")
+    refs[renderer] = out
+    REFERENCE.write_text(json.dumps({"by_renderer": refs}, indent=1) + "\n")
 
 
 if __name__ == "__main__":
